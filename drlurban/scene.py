@@ -93,3 +93,137 @@ def build_road(np_random: np.random.Generator, sim: Simulation = STOCK) -> Road:
         record_history=False,
         neighbour_vehicles_connected_lanes=True,  # as roundabout-v1
     )
+
+
+def _placement_lanes(network: RoadNetwork) -> list[tuple[str, str, int]]:
+    lanes = []
+    for _from, successors in network.graph.items():
+        for _to, group in successors.items():
+            for k in range(len(group)):
+                lanes.append((_from, _to, k))
+    return lanes
+
+
+@dataclass
+class TrafficConfig:
+    """The traffic of a scenario (see `Traffic`)."""
+
+    initial_vehicles: int = 0
+    spawn_rate: float = 0.0  # new vehicles per second on each approach
+    speed_range: tuple[float, float] = (5.0, 8.0)  # initial and desired speed [m/s]
+    spawn_distance: float = 85.0  # where new vehicles appear, from the centre [m]
+    clearance: float = 12.0  # least distance between a new vehicle and any other [m]
+    ego_clearance: float = 20.0  # least distance between a new vehicle and the ego [m]
+    placement_radius: float = 70.0  # initial vehicles lie within this of the centre [m]
+    despawn_distance: float = 95.0  # vehicles farther than this from the centre leave [m]
+
+
+class Traffic:
+    """The other vehicles: an initial population and a stream entering from each approach.
+
+    At reset, `initial_vehicles` vehicles are placed at random on the lanes within
+    `placement_radius` of the centre, at least `clearance` apart (and `ego_clearance` from
+    the ego). Every tick, each approach (south, east, north, west, in that order) starts a
+    new vehicle `spawn_distance` from the centre with probability `spawn_rate * dt`, if the
+    spot is clear. Each vehicle picks a random exit (never the one beside its own entry)
+    and drives it with highway-env's IDM (longitudinal) and MOBIL (lane change) models,
+    at a desired speed drawn from `speed_range`. Vehicles that are far away, or that crashed
+    into each other, leave the scene. All randomness comes from the env's `np_random`.
+    """
+
+    def __init__(self, road, config: TrafficConfig, sim: Simulation, ego: Vehicle):
+        self.road = road
+        self.config = config
+        self.sim = sim
+        self.ego = ego
+
+    # -- the initial population -----------------------------------------------------
+    def populate(self) -> None:
+        rng = self.road.np_random
+        network = self.road.network
+        lanes = [
+            index
+            for index in _placement_lanes(network)
+            if _lane_near_centre(network.get_lane(index), self.config.placement_radius)
+        ]
+        placed = 0
+        for _attempt in range(self.config.initial_vehicles * 20):
+            if placed == self.config.initial_vehicles:
+                break
+            index = lanes[int(rng.integers(len(lanes)))]
+            lane = network.get_lane(index)
+            longitudinal = float(rng.uniform(0.0, lane.length))
+            position = lane.position(longitudinal, 0)
+            if np.linalg.norm(position) > self.config.placement_radius or not self._clear(position):
+                continue
+            self._add(index, longitudinal, self._destination(index, rng), rng)
+            placed += 1
+
+    # -- every tick -----------------------------------------------------------------
+    def tick(self, dt: float) -> None:
+        """Remove vehicles that left or crashed into each other; start new ones."""
+        keep = [self.ego]
+        for vehicle in self.road.vehicles:
+            if vehicle is self.ego:
+                continue
+            far = np.linalg.norm(vehicle.position) > self.config.despawn_distance
+            if far or (vehicle.crashed and not self.ego.crashed):
+                continue
+            keep.append(vehicle)
+        if len(keep) != len(self.road.vehicles):
+            self.road.vehicles[:] = [v for v in self.road.vehicles if any(v is k for k in keep)]
+        if self.config.spawn_rate <= 0:
+            return
+        rng = self.road.np_random
+        network = self.road.network
+        for approach, (straight, _sine) in ENTRIES.items():
+            if rng.uniform() >= self.config.spawn_rate * dt:
+                continue
+            lane = network.get_lane(straight)
+            longitudinal = lane.length + float(np.linalg.norm(lane.position(lane.length, 0))) - self.config.spawn_distance
+            if not self._clear(lane.position(longitudinal, 0)):
+                continue
+            destinations = [d for d in EXIT_DESTINATIONS if d != _OWN_EXIT[approach]]
+            self._add(straight, longitudinal, destinations[int(rng.integers(len(destinations)))], rng)
+
+    def count_within(self, radius: float) -> int:
+        """Other vehicles within `radius` metres of the roundabout's centre."""
+        return sum(
+            1 for v in self.road.vehicles if v is not self.ego and np.linalg.norm(v.position) <= radius
+        )
+
+    # -- helpers --------------------------------------------------------------------
+    def _add(self, index, longitudinal: float, destination: str, rng) -> None:
+        speed = float(rng.uniform(*self.config.speed_range))
+        vehicle = self.sim.other.make_on_lane(self.road, index, longitudinal=longitudinal, speed=speed)
+        vehicle.target_speed = speed
+        vehicle.plan_route_to(destination)
+        vehicle.randomize_behavior()
+        self.road.vehicles.append(vehicle)
+
+    def _clear(self, position: np.ndarray) -> bool:
+        for vehicle in self.road.vehicles:
+            limit = self.config.ego_clearance if vehicle is self.ego else self.config.clearance
+            if np.linalg.norm(vehicle.position - position) < limit:
+                return False
+        return True
+
+    @staticmethod
+    def _destination(index, rng) -> str:
+        """A random exit for a vehicle placed on lane `index`.
+
+        On an exit road ("ex" -> "exs" -> "exr"), its own exit; on an entry road
+        ("ser" -> "ses" -> "se"), any exit but the one beside it; on the circle, any exit.
+        """
+        _from, _to, _ = index
+        if _to.endswith("xs") or _to.endswith("xr"):
+            return _to[:2] + "r"
+        choices = list(EXIT_DESTINATIONS)
+        if _from.endswith("er") or _from.endswith("es"):
+            own = _OWN_EXIT[{"s": "south", "e": "east", "n": "north", "w": "west"}[_from[0]]]
+            choices.remove(own)
+        return choices[int(rng.integers(len(choices)))]
+
+
+def _lane_near_centre(lane, radius: float) -> bool:
+    return min(np.linalg.norm(lane.position(0, 0)), np.linalg.norm(lane.position(lane.length, 0))) < radius

@@ -1,0 +1,56 @@
+"""The paper's five-term reward, r = r_v + r_alpha + r_c + r_o + c (Section V-C).
+
+Computed every simulation tick; with frame skip k the env sums the k ticks of a decision.
+"""
+
+from __future__ import annotations
+
+OFF_ROUTE_SHAPES = ("discrete", "linear", "quadratic")
+
+
+def default_reward_config() -> dict:
+    return {
+        "speed_limit": 5.0,  # r_v folds to 2 * limit - v above it (the paper: 10 - v above 5 m/s)
+        "collision": -10.0,  # r_c on the tick of a collision
+        "off_route": -1.0,  # r_o at (discrete: beyond) the distance below
+        "off_route_distance": 2.0,  # [m]
+        "off_route_shape": "discrete",  # "discrete" | "linear" | "quadratic"
+        "steering_weight": 0.5,  # r_alpha = -weight * alpha^2
+        "constant": -0.1,  # c, the cost of time (standing still is not free)
+    }
+
+
+def reward_terms(
+    speed_along_route: float,
+    steering: float,
+    collided: bool,
+    route_distance: float,
+    config: dict,
+) -> dict[str, float]:
+    """The five terms for one tick.
+
+    - r_v: the ego's speed along the route (v cos of the heading error), folded to
+      2 * limit - r_v above the speed limit, so that speeding earns less;
+    - r_alpha: -w * alpha^2 on the steering angle alpha [rad] (the paper writes 0.5 alpha^2
+      and calls it a penalty, so the sign is negative);
+    - r_c: the collision reward on the tick of a collision, else 0;
+    - r_o, with d the distance to the route baseline and D = off_route_distance:
+      discrete: off_route if d > D, else 0 (the paper's choice);
+      linear: off_route * d / D; quadratic: off_route * (d / D)^2;
+    - c: a constant.
+    """
+    limit = config["speed_limit"]
+    r_v = speed_along_route if speed_along_route <= limit else 2.0 * limit - speed_along_route
+    r_alpha = -config["steering_weight"] * steering**2
+    r_c = config["collision"] if collided else 0.0
+    shape = config["off_route_shape"]
+    ratio = route_distance / config["off_route_distance"]
+    if shape == "discrete":
+        r_o = config["off_route"] if ratio > 1.0 else 0.0
+    elif shape == "linear":
+        r_o = config["off_route"] * ratio
+    elif shape == "quadratic":
+        r_o = config["off_route"] * ratio**2
+    else:
+        raise ValueError(f"unknown off_route_shape {shape!r}; accepted: {list(OFF_ROUTE_SHAPES)}")
+    return {"r_v": r_v, "r_alpha": r_alpha, "r_c": r_c, "r_o": r_o, "c": config["constant"]}
