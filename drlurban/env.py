@@ -35,6 +35,7 @@ import numpy as np
 from gymnasium import spaces
 
 from drlurban import scene
+from drlurban.fastsim import FAST
 from drlurban.observations import OBSERVATIONS, make_observation
 from drlurban.reward import OFF_ROUTE_SHAPES, default_reward_config, reward_terms
 from drlurban.roadmap import RoadMap
@@ -65,7 +66,7 @@ def default_config() -> dict:
         "frame_skip": 4,  # k: ticks per decision
         "simulation_frequency": 10,  # [Hz]
         "max_steps": 500,  # decisions per episode before truncation
-        "fast_sim": False,  # the accelerated, trajectory-identical simulation
+        "fast_sim": True,  # drlurban.fastsim (same trajectories, to the bit); False: stock highway-env
         "start_longitudinal": 110.0,  # ego start on the south approach's lane [m]: 60 m from the centre
         "initial_speed": 0.0,  # [m/s]
         "goal_distance": 50.0,  # goal point, from the centre along the west exit road [m]
@@ -155,13 +156,7 @@ class RoundaboutTask(gym.Env):
                 raise ValueError(f"unknown traffic key {key!r}; accepted: {sorted(known)}")
 
     def _simulation(self) -> scene.Simulation:
-        if not self.config["fast_sim"]:
-            return scene.STOCK
-        try:
-            from drlurban.fastsim import FAST
-        except ImportError as error:  # pragma: no cover - until the fast simulation exists
-            raise ValueError("fast_sim=True needs drlurban.fastsim, which is not available") from error
-        return FAST
+        return FAST if self.config["fast_sim"] else scene.STOCK
 
     # -- episode ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
