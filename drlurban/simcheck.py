@@ -93,12 +93,17 @@ def populate(road, sim: Simulation, rng, count: int) -> None:
 
 
 def refresh_traffic(road, sim: Simulation, rng, ego, count: int) -> None:
-    """Dense traffic: remove vehicles well on their exit road; while fewer than `count`
-    remain, bring a new one in at a random entry."""
+    """Dense traffic: remove vehicles well on their exit road and, as the task env does,
+    those that crashed (the env ends the episode when the ego crashes; here the ego drives
+    on); while fewer than `count` remain, bring a new one in at a random entry."""
     for vehicle in list(road.vehicles):
-        if vehicle is not ego and vehicle.lane_index[1] in _EXIT_ROADS:
-            if vehicle.lane.local_coordinates(vehicle.position)[0] > 40.0:
-                road.vehicles.remove(vehicle)
+        if vehicle is ego:
+            continue
+        gone = vehicle.crashed
+        if vehicle.lane_index[1] in _EXIT_ROADS:
+            gone |= vehicle.lane.local_coordinates(vehicle.position)[0] > 40.0
+        if gone:
+            road.vehicles.remove(vehicle)
     entry = list(ENTRIES.values())[_integer(rng, len(ENTRIES))][0]
     longitudinal = _uniform(rng, 60.0, 100.0)
     if len(road.vehicles) <= count:

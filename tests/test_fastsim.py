@@ -180,3 +180,24 @@ def test_importing_drlurban_leaves_highway_env_untouched():
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "untouched" in out.stdout
+
+
+def test_pairs_left_out_are_those_highway_env_ignores():
+    from drlurban.fastsim.collisions import clearly_apart, close_pairs
+
+    road = simcheck.make_scene(FAST, seed=8, vehicles=0).road
+    rng = np.random.default_rng(8)
+    skipped = 0
+    for _ in range(3000):
+        a, b = (FastIDMVehicle(road, rng.uniform(-1, 1, 2) * s, rng.uniform(-4, 4), rng.uniform(0, 10))
+                for s in (0.0, 7.0))
+        intersecting, will_intersect, _ = a._is_colliding(b, 0.1)
+        if clearly_apart(a, b, 0.1):
+            skipped += 1
+            assert not intersecting and not will_intersect
+        positions = np.array([a.position, b.position])
+        diagonals = np.array([a.diagonal, b.diagonal])
+        speeds = np.array([a.speed, b.speed])
+        pre_check = np.linalg.norm(b.position - a.position) > (a.diagonal + b.diagonal) / 2 + a.speed * 0.1
+        assert list(close_pairs(positions, diagonals, speeds, 0.1)) == ([] if pre_check else [(0, 1)])
+    assert 500 < skipped < 2900

@@ -14,8 +14,7 @@ Why the order of operations is unchanged:
   update to the road, which computes every closest lane at once after all steps, before the
   collisions, exactly where highway-env would have them ready.
 * Collisions are checked pair by pair in highway-env's order, with highway-env's own method;
-  the pairs skipped are those whose spherical pre-check, evaluated with the same floating-point
-  operations, fails, for which highway-env does nothing.
+  the pairs skipped are those for which it surely does nothing (`collisions`).
 """
 
 from __future__ import annotations
@@ -24,6 +23,7 @@ import numpy as np
 from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.objects import Landmark
 
+from drlurban.fastsim.collisions import clearly_apart, close_pairs, is_plain_rectangle
 from drlurban.fastsim.lanes import LaneTable, LaneView
 
 
@@ -153,25 +153,22 @@ class FastRoad(Road):
         self._handle_collisions(view, dt)
 
     def _handle_collisions(self, view: _RoadView, dt: float) -> None:
-        """`Road.step`'s collision loop, skipping the pairs that fail the spherical pre-check.
+        """`Road.step`'s collision loop, on the pairs for which it can do something.
 
-        `RoadObject._is_colliding` returns early when
-        `np.linalg.norm(other.position - self.position) > (self.diagonal + other.diagonal) / 2
-        + self.speed * dt`; that test is evaluated here for all pairs at once with the same
-        operations (the norm is `sqrt(ddot)`, as `np.linalg.norm` computes it).
+        See `drlurban.fastsim.collisions` for why the pairs left out are exactly those for
+        which highway-env's `handle_collisions` does nothing.
         """
         vehicles = self.vehicles
-        n = len(vehicles)
-        if n > 1:
-            positions = view.positions[:n]
-            delta = positions[None, :, :] - positions[:, None, :]  # other - self
-            distance = np.sqrt(np.vecdot(delta, delta))
-            diagonal = np.array([v.diagonal for v in vehicles], dtype=float)
-            speed = np.array([v.speed for v in vehicles], dtype=float)
-            reach = (diagonal[:, None] + diagonal[None, :]) / 2 + (speed * dt)[:, None]
-            close = np.triu(~(distance > reach), 1)
-            for i, j in zip(*np.nonzero(close)):
-                vehicles[i].handle_collisions(vehicles[j], dt)
+        if len(vehicles) > 1:
+            diagonals = np.array([v.diagonal for v in vehicles], dtype=float)
+            speeds = np.array([v.speed for v in vehicles], dtype=float)
+            positions = view.positions[: len(vehicles)]
+            for i, j in close_pairs(positions, diagonals, speeds, dt):
+                vehicle, other = vehicles[i], vehicles[j]
+                if is_plain_rectangle(vehicle) and is_plain_rectangle(other):
+                    if clearly_apart(vehicle, other, dt):
+                        continue
+                vehicle.handle_collisions(other, dt)
         if self.objects:
             for vehicle in vehicles:
                 for other in self.objects:
