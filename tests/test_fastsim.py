@@ -50,6 +50,7 @@ def test_lane_view_coordinates_are_the_lanes_own(network):
             s, r = lane.local_coordinates(position)
             assert view.coordinates(row, col) == (s, r)
             assert bool(on_lane[row, col]) == bool(lane.on_lane(position, s, r, margin=1))
+            assert table.heading_at(col, s) == lane.heading_at(s)
 
 
 def test_closest_lane_is_stock_argmin(network):
@@ -201,3 +202,24 @@ def test_pairs_left_out_are_those_highway_env_ignores():
         pre_check = np.linalg.norm(b.position - a.position) > (a.diagonal + b.diagonal) / 2 + a.speed * 0.1
         assert list(close_pairs(positions, diagonals, speeds, 0.1)) == ([] if pre_check else [(0, 1)])
     assert 500 < skipped < 2900
+
+
+def test_copied_scenes_go_on_identically():
+    # highway-env deep-copies vehicles (and with them the road) to predict trajectories.
+    import copy
+    import pickle
+
+    scenes = {sim.name: simcheck.make_scene(sim, seed=9, vehicles=15) for sim in (STOCK, FAST)}
+    for t in range(20):
+        for sim in (STOCK, FAST):
+            simcheck.tick(scenes[sim.name], sim, (1.0, 0.05), refresh=t % 10 == 9)
+    copies = {
+        "stock": copy.deepcopy(scenes["stock"]),
+        "fast": copy.deepcopy(scenes["fast"]),
+        "pickled": pickle.loads(pickle.dumps(scenes["fast"])),
+    }
+    for t in range(30):
+        for name, scene in copies.items():
+            simcheck.tick(scene, STOCK if name == "stock" else FAST, (-1.0, -0.05), refresh=t % 10 == 9)
+        states = [simcheck.road_state(scene.road) for scene in copies.values()]
+        assert states[0] == states[1] == states[2]

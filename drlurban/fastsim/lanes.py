@@ -66,6 +66,11 @@ class LaneTable:
         if self.supported:
             self._build_arrays()
 
+    def __reduce__(self):
+        # The table indexes lanes by identity: a copy (deepcopy, pickle) is rebuilt from the
+        # copied graph rather than carrying the original lanes' ids.
+        return (LaneTable, (self.graph,))
+
     def _build_arrays(self) -> None:
         lanes = self.lanes
         count = len(lanes)
@@ -111,9 +116,29 @@ class LaneTable:
         self.sine_amplitude = np.array([lane.amplitude for lane in sine_lanes], dtype=float)
         self.sine_pulsation = np.array([lane.pulsation for lane in sine_lanes], dtype=float)
         self.sine_phase = np.array([lane.phase for lane in sine_lanes], dtype=float)
-        # Integer start points (some lanes have them) convert exactly to float64.
-        for c in frames:
-            assert np.array_equal(np.asarray(lanes[c].start, dtype=float), lanes[c].start)
+        self.is_sine = self.sine_mask.tolist()
+        self.frame_of = {c: k for k, c in enumerate(frames)}
+        # Lane headings as `heading_at` computes them, from Python floats (same values).
+        self._heading_params = []
+        for lane in lanes:
+            if type(lane) is CircularLane:
+                params = (2, lane.direction, lane.radius, lane.start_phase, np.pi / 2 * lane.direction)
+            elif type(lane) is SineLane:
+                params = (1, lane.heading, lane.amplitude * lane.pulsation, lane.pulsation, lane.phase)
+            else:
+                params = (0, lane.heading)
+            self._heading_params.append(tuple(float(x) if isinstance(x, np.floating) else x for x in params))
+
+    def heading_at(self, col: int, longitudinal: float) -> float:
+        """Exactly `lanes[col].heading_at(longitudinal)`: the same operations, in order."""
+        params = self._heading_params[col]
+        kind = params[0]
+        if kind == 0:  # StraightLane
+            return params[1]
+        if kind == 2:  # CircularLane: phi = direction * s / radius + start; phi + pi/2 * direction
+            return params[1] * longitudinal / params[2] + params[3] + params[4]
+        # SineLane: heading + arctan(amplitude * pulsation * cos(pulsation * s + phase))
+        return params[1] + np.arctan(params[2] * np.cos(params[3] * longitudinal + params[4]))
 
     def search_lanes(self, lane_index: tuple, connected: bool) -> list[tuple[int, float]]:
         """The (column, longitudinal offset) list that `Road.neighbour_vehicles` searches.
@@ -196,25 +221,28 @@ class LaneView:
             )
         self.longitudinal_array = longitudinal
         self.lateral_array = lateral
+        # Python floats for the scalar code (the same values, cheaper arithmetic).
         self.longitudinal = longitudinal.tolist()
-        self._exact_lateral: dict = {}
+        self._lateral = lateral.tolist()
+        self._exact_sine_lateral: dict = {}
 
     # ---- exact scalar values -------------------------------------------------------------
 
     def lateral(self, row: int, col: int) -> float:
         """Exact lateral coordinate of position `row` on lane `col`."""
-        if not self.table.sine_mask[col]:
-            return self.lateral_array[row, col]
+        if not self.table.is_sine[col]:
+            return self._lateral[row][col]
         key = (row, col)
-        value = self._exact_lateral.get(key)
+        value = self._exact_sine_lateral.get(key)
         if value is None:
             lane = self.table.lanes[col]
-            frame = int(np.searchsorted(self.table.frame_cols, col))
-            longitudinal = float(self.longitudinal_array[row, col])
-            base = float(self._frame_lateral[row, frame])
+            longitudinal = self.longitudinal[row][col]
+            base = float(self._frame_lateral[row, self.table.frame_of[col]])
             # SineLane.local_coordinates, on the exact straight-frame coordinates.
-            value = base - lane.amplitude * np.sin(lane.pulsation * longitudinal + lane.phase)
-            self._exact_lateral[key] = value
+            value = base - lane.amplitude * float(
+                np.sin(lane.pulsation * longitudinal + lane.phase)
+            )
+            self._exact_sine_lateral[key] = value
         return value
 
     def coordinates(self, row: int, col: int) -> tuple[float, float]:
@@ -225,7 +253,7 @@ class LaneView:
         """Exactly `lanes[col].distance_with_heading(positions[row], heading)`."""
         lane = self.table.lanes[col]
         s, r = self.coordinates(row, col)
-        angle = np.abs(utils.wrap_to_pi(heading - lane.heading_at(s)))
+        angle = abs(utils.wrap_to_pi(heading - self.table.heading_at(col, s)))
         return abs(r) + max(s - lane.length, 0) + max(0 - s, 0) + 1.0 * angle
 
     # ---- closest lane ----------------------------------------------------------------------

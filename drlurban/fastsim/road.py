@@ -66,6 +66,12 @@ class FastRoad(Road):
         self._frozen: _RoadView | None = None
         self.deferred_lane_updates: list | None = None
 
+    def __getstate__(self) -> dict:
+        # Views index vehicles by identity: a copy of the road starts without any.
+        state = self.__dict__.copy()
+        state.update(_view=None, _frozen=None, deferred_lane_updates=None)
+        return state
+
     # ---- the view of the current positions ----------------------------------------------
 
     @property

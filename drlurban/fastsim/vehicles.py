@@ -156,23 +156,26 @@ class FastIDMVehicle(IDMVehicle, FastVehicle):
             )
 
     def steering_control(self, target_lane_index) -> float:
-        target_lane = self.road.network.get_lane(target_lane_index)
-        lane_coords = _local_coordinates(self.road, target_lane, self)
-        lane_next_coords = lane_coords[0] + self.speed * self.TAU_PURSUIT
-        lane_future_heading = target_lane.heading_at(lane_next_coords)
+        road = self.road
+        target_lane = road.network.get_lane(target_lane_index)
+        view, row = road.view_of(self) if isinstance(road, FastRoad) else (None, None)
+        col = None if view is None else view.table.column_of.get(id(target_lane))
+        if col is None:
+            return super().steering_control(target_lane_index)
+        longitudinal, lateral = view.lanes.coordinates(row, col)
+        speed = self.speed
+        lane_future_heading = view.table.heading_at(col, longitudinal + speed * self.TAU_PURSUIT)
 
         # Lateral position control
-        lateral_speed_command = -self.KP_LATERAL * lane_coords[1]
+        lateral_speed_command = -self.KP_LATERAL * lateral
         # Lateral speed to heading
-        heading_command = np.arcsin(
-            clip(lateral_speed_command / utils.not_zero(self.speed), -1, 1)
-        )
+        heading_command = np.arcsin(clip(lateral_speed_command / utils.not_zero(speed), -1, 1))
         heading_ref = lane_future_heading + clip(heading_command, -np.pi / 4, np.pi / 4)
         # Heading control
         heading_rate_command = self.KP_HEADING * utils.wrap_to_pi(heading_ref - self.heading)
         # Heading rate to steering angle
         slip_angle = np.arcsin(
-            clip(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate_command, -1, 1)
+            clip(self.LENGTH / 2 / utils.not_zero(speed) * heading_rate_command, -1, 1)
         )
         steering_angle = np.arctan(2 * np.tan(slip_angle))
         steering_angle = clip(steering_angle, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
