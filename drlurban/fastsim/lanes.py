@@ -80,27 +80,26 @@ class LaneTable:
         self.sine_mask = np.array([type(lane) is SineLane for lane in lanes])
         # Circular lanes, grouped by centre: a position's polar angle and radius are computed
         # once per centre (the roundabout has a single one) and shared by its lanes.
-        circles = [c for c in range(count) if type(lanes[c]) is CircularLane]
-        centers: list[np.ndarray] = []
-        self.circle_groups = []
-        for c in circles:
+        groups: list[tuple[np.ndarray, list[int]]] = []
+        for c in range(count):
+            if type(lanes[c]) is not CircularLane:
+                continue
             center = lanes[c].center
-            for g, known in enumerate(centers):
+            for known, cols in groups:
                 if known.dtype == center.dtype and np.array_equal(known, center):
-                    self.circle_groups[g][1].append(c)
+                    cols.append(c)
                     break
             else:
-                centers.append(center)
-                self.circle_groups.append((center, [c]))
+                groups.append((center, [c]))
         self.circle_groups = [
             (
-                center,  # the lane's own array, so that `position - center` is the same
+                center,  # a lane's own array, so that `position - center` is the same
                 np.array(cols),
                 np.array([lanes[c].start_phase for c in cols], dtype=float),
                 np.array([lanes[c].radius for c in cols], dtype=float),
                 np.array([lanes[c].direction for c in cols], dtype=float),
             )
-            for center, cols in self.circle_groups
+            for center, cols in groups
         ]
         # Straight and sine lanes share the straight frame (start, direction, normal).
         frames = [c for c in range(count) if type(lanes[c]) in (StraightLane, SineLane)]
@@ -127,7 +126,8 @@ class LaneTable:
                 params = (1, lane.heading, lane.amplitude * lane.pulsation, lane.pulsation, lane.phase)
             else:
                 params = (0, lane.heading)
-            self._heading_params.append(tuple(float(x) if isinstance(x, np.floating) else x for x in params))
+            params = tuple(float(x) if isinstance(x, np.floating) else x for x in params)
+            self._heading_params.append(params)
 
     def heading_at(self, col: int, longitudinal: float) -> float:
         """Exactly `lanes[col].heading_at(longitudinal)`: the same operations, in order."""

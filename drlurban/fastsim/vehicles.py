@@ -3,7 +3,8 @@ with the same floating-point operations and fewer numpy round trips.
 
 Each method here is highway-env 1.12's, line for line, with three kinds of change only:
 
-* lane coordinates come from the road's `LaneView` (exact, see `drlurban.fastsim.lanes`);
+* lane coordinates and headings come from the road's `LaneView` and `LaneTable` (exact, see
+  `drlurban.fastsim.lanes`);
 * `np.clip` of one scalar becomes `clip`, which returns the same value (numpy 2 keeps `x`
   itself when it equals a bound, so `-0.0` stays `-0.0`, and propagates NaN);
 * 2-vectors are unpacked to Python floats around the transcendental calls, which are still
