@@ -11,8 +11,10 @@ does nothing, for one of two reasons, both checked here without changing any out
    one of them swept by the relative displacement over `dt`, do not overlap; it then
    returns "not intersecting, will not intersect" and nothing happens. `clearly_apart` runs
    the same separating-axis test in plain floats and answers True only when the gap on
-   some axis exceeds `SEPARATION_MARGIN`: the exact computation, whose rounding errors are
-   below 1e-12 m at the roundabout's scale, then finds that gap positive too.
+   some axis exceeds `SEPARATION_MARGIN`. highway-env's computation of the same gap (corners
+   from a rotation matrix, normals from corner differences, `ndarray.dot` projections)
+   differs from the exact value by rounding errors of order 1e-11 m for positions within
+   1 km of the origin (1e-8 m within 10 km), so it finds that gap positive too.
 
 Every other pair goes through highway-env's own `handle_collisions`, in highway-env's order.
 """
