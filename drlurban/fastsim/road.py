@@ -118,6 +118,24 @@ class FastRoad(Road):
                 return view.lanes.longitudinal[row][col]
         return lane.local_coordinates(obj.position)[0]
 
+    def lane_distance(self, lane, obj, other) -> float:
+        """`lane.local_coordinates(other.position)[0] - lane.local_coordinates(obj.position)[0]`."""
+        view = self._frozen
+        if view is not None:
+            row_of, items = view.row_of, view.items
+            row, other_row = row_of.get(id(obj)), row_of.get(id(other))
+            col = view.table.column_of.get(id(lane))
+            if (
+                row is not None
+                and other_row is not None
+                and col is not None
+                and items[row] is obj
+                and items[other_row] is other
+            ):
+                longitudinal = view.lanes.longitudinal
+                return longitudinal[other_row][col] - longitudinal[row][col]
+        return lane.local_coordinates(other.position)[0] - lane.local_coordinates(obj.position)[0]
+
     def local_coordinates(self, lane, obj) -> tuple[float, float]:
         """`lane.local_coordinates(obj.position)`."""
         view, row = self.view_of(obj)

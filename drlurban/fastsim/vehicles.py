@@ -84,24 +84,24 @@ class FastVehicle(Vehicle):
         if not lane:
             lane = self.lane
         road = self.road
-        return _longitudinal(road, lane, other) - _longitudinal(road, lane, self)
+        if isinstance(road, FastRoad):
+            return road.lane_distance(lane, self, other)
+        return lane.local_coordinates(other.position)[0] - lane.local_coordinates(self.position)[0]
 
-    def heading_direction(self) -> tuple[float, float, np.ndarray]:
-        """cos, sin and `self.direction`, computed once per heading."""
-        heading = self.heading
+    def velocity_and_direction(self) -> tuple[float, float, np.ndarray]:
+        """`self.velocity` as two floats, and `self.direction`, computed once per state."""
+        heading, speed = self.heading, self.speed
         cache = self._direction_cache
-        if cache is None or cache[0] != heading:
+        if cache is None or cache[0] != heading or cache[1] != speed:
             c, s = np.cos(heading), np.sin(heading)
-            cache = self._direction_cache = (heading, c, s, np.array([c, s]))
-        return cache[1], cache[2], cache[3]
+            cache = self._direction_cache = (heading, speed, speed * c, speed * s, np.array([c, s]))
+        return cache[2], cache[3], cache[4]
 
 
 def _velocity_and_direction(vehicle) -> tuple[float, float, np.ndarray]:
     """`vehicle.velocity` as two floats, and `vehicle.direction`."""
     if isinstance(vehicle, FastVehicle):
-        c, s, direction = vehicle.heading_direction()
-        speed = vehicle.speed
-        return speed * c, speed * s, direction
+        return vehicle.velocity_and_direction()
     vx, vy = vehicle.velocity.tolist()
     return vx, vy, vehicle.direction
 
