@@ -1,6 +1,7 @@
 """Observations of the task env, chosen by name (`config["observation"]`).
 
-Each observation type gets the env at construction and answers three calls:
+Each observation type gets the env at construction (its settings are the env's
+`config["observation_config"]`, read through `observation_settings`) and answers three calls:
 `space` (a gymnasium space), `reset()` at the start of an episode, `tick()` after every
 simulation tick (so that histories can be kept at the simulation's rate), and `observe()`
 at every decision. New types register themselves in `OBSERVATIONS`.
@@ -8,6 +9,7 @@ at every decision. New types register themselves in `OBSERVATIONS`.
 
 from __future__ import annotations
 
+from dataclasses import asdict, fields, is_dataclass
 from typing import Callable
 
 import numpy as np
@@ -30,6 +32,46 @@ def make_observation(name: str, env):
     return OBSERVATIONS[name](env)
 
 
+def observation_settings(cls, overrides: dict | None, name: str):
+    """The settings dataclass `cls` with its defaults updated by `overrides` (an env's
+    `config["observation_config"]`). Unknown keys raise ValueError naming the key and the
+    accepted ones; lists become tuples; `cls._validate()`, if any, checks the values."""
+    assert is_dataclass(cls)
+    accepted = sorted(f.name for f in fields(cls))
+    for key in overrides or {}:
+        if key not in accepted:
+            raise ValueError(f"unknown {name} observation_config key {key!r}; accepted: {accepted}")
+    values = asdict(cls())
+    for key, value in (overrides or {}).items():
+        values[key] = tuple(value) if isinstance(value, (list, np.ndarray)) else value
+    settings = cls(**values)
+    if hasattr(settings, "_validate"):
+        settings._validate()
+    return settings
+
+
+def is_numbers(value, count: int | None = None) -> bool:
+    """Whether `value` is a sequence of finite real numbers (of `count` of them)."""
+    if isinstance(value, (str, bytes)):
+        return False
+    try:
+        items = list(value)
+    except TypeError:
+        return False
+    real = (int, float, np.integer, np.floating)
+    return (count is None or len(items) == count) and all(
+        isinstance(v, real) and not isinstance(v, (bool, np.bool_)) and np.isfinite(v) for v in items
+    )
+
+
+def is_positive_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and value >= 1
+
+
+def is_number(value) -> bool:
+    return is_numbers([value], 1)
+
+
 @register("kinematic")
 class KinematicObservation:
     """A small state vector, for quick experiments without images.
@@ -45,6 +87,8 @@ class KinematicObservation:
 
     def __init__(self, env):
         self.env = env
+        for key in env.config.get("observation_config") or {}:
+            raise ValueError(f"unknown kinematic observation_config key {key!r}; accepted: []")
         size = 5 + 5 * self.N
         self.space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
 
@@ -81,3 +125,8 @@ class KinematicObservation:
         for k, (_, rel, vel) in enumerate(others[: self.N]):
             out[5 + 5 * k : 10 + 5 * k] = (1.0, rel[0] / self.RANGE, rel[1] / self.RANGE, vel[0] / 10.0, vel[1] / 10.0)
         return out
+
+
+# The image observations live in their own modules; importing them registers them.
+import drlurban.birdview  # noqa: E402,F401  ("birdview")
+import drlurban.frontview  # noqa: E402,F401  ("front")
