@@ -126,6 +126,14 @@ class Snapshot:
     tick: int
     ego: np.ndarray  # (5,)
     others: np.ndarray  # (N, 5)
+    _corners: np.ndarray | None = None
+
+    def corners(self) -> np.ndarray:
+        """World corners (N + 1, 4, 2) of the others' boxes and, last, the ego's."""
+        if self._corners is None:
+            rows = np.vstack([self.others, self.ego[None, :]])
+            self._corners = raster.box_corners(rows[:, :2], rows[:, 2], rows[:, 3], rows[:, 4])
+        return self._corners
 
 
 def snapshot(env, tick: int) -> Snapshot:
@@ -200,6 +208,7 @@ class BirdView:
         self._canvas_road: raster.WorldCanvas | None = None
         self._canvas: raster.WorldCanvas | None = None
         self._route_mask: raster.WorldCanvas | None = None
+        self._buffer = np.zeros((c.render_size, c.render_size, 3), dtype=np.uint8)
         self._prepare()
 
     # -- static layers ------------------------------------------------------------------
@@ -268,33 +277,38 @@ class BirdView:
         return raster.ego_frame_affine(ego_row[:2], ego_row[2], ppm, c.ego_anchor(size))
 
     def render(self, size: int | None = None) -> np.ndarray:
-        """The composed bird-view at the render size, resized to `size` (the observation's
-        by default) with cv2.INTER_AREA."""
+        """The composed bird-view at the render size, or area-resized (cv2.INTER_AREA) to
+        `size` x `size`. A new array each call."""
         c = self.config
         frames = self.window()
         affine = self.view_affine(frames[0].ego, c.render_size)
-        image = self._canvas.warp(affine, (c.render_size, c.render_size))
+        # Drawn into one reused buffer: a fresh 256 x 256 x 3 image a frame costs page faults.
+        image = self._canvas.warp(affine, (c.render_size, c.render_size), out=self._buffer)
         self._draw_boxes(image, frames, affine)
         if size is None or size == c.render_size:
-            return image
+            return image.copy()
         return raster.area_resize(image, size)
 
     def _draw_boxes(self, image: np.ndarray, frames: list[Snapshot], affine: np.ndarray) -> None:
         # Every box of the window in one array, oldest frame first (the newest lies on
         # top), each frame's others before its ego.
-        rows, colours = [], []
+        parts, colours = [], []
+        others, ego = self._draw_others, self._draw_ego
         for j in range(len(frames) - 1, -1, -1):
-            frame = frames[j]
-            if self._draw_others and len(frame.others):
-                rows.append(frame.others)
-                colours += [self._other_colours[j]] * len(frame.others)
-            if self._draw_ego:
-                rows.append(frame.ego[None, :])
+            corners = frames[j].corners()
+            n = len(corners) - 1
+            if others and ego:
+                parts.append(corners)
+                colours += [self._other_colours[j]] * n + [self._ego_colours[j]]
+            elif others:
+                parts.append(corners[:-1])
+                colours += [self._other_colours[j]] * n
+            elif ego:
+                parts.append(corners[-1:])
                 colours.append(self._ego_colours[j])
-        if rows:
-            rows = np.concatenate(rows) if len(rows) > 1 else rows[0]
-            corners, kept = raster.boxes_in_view(rows, affine, image.shape[1::-1])
-            raster.fill_convex(image, corners, colours=[colours[i] for i in kept])
+        if colours:
+            world = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            raster.fill_convex(image, raster.apply(affine, world), colours=colours)
 
     @staticmethod
     def _box_pixels(rows: np.ndarray, affine: np.ndarray) -> np.ndarray:

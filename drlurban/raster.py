@@ -13,6 +13,8 @@ env. Conventions:
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -41,7 +43,9 @@ def invert(affine: np.ndarray) -> np.ndarray:
 
 def compose(outer: np.ndarray, inner: np.ndarray) -> np.ndarray:
     """The affine map p -> outer(inner(p))."""
-    return np.hstack([outer[:, :2] @ inner[:, :2], (outer[:, :2] @ inner[:, 2] + outer[:, 2])[:, None]])
+    (a, b, c), (d, e, f) = outer.tolist()
+    (g, h, i), (j, k, l) = inner.tolist()
+    return np.array([[a * g + b * j, a * h + b * k, a * i + b * l + c], [d * g + e * j, d * h + e * k, d * i + e * l + f]])
 
 
 def ego_frame_affine(
@@ -58,11 +62,11 @@ def ego_frame_affine(
     of a vehicle with heading h is (-sin h, cos h): the picture is highway-env's screen
     turned, never mirrored.
     """
-    kx, ky = pixels_per_metre
-    c, s = np.cos(heading), np.sin(heading)
-    linear = np.array([[-s * kx, c * kx], [-c * ky, -s * ky]])
-    offset = np.asarray(anchor, dtype=np.float64) - linear @ np.asarray(position, dtype=np.float64)
-    return np.hstack([linear, offset[:, None]])
+    kx, ky = float(pixels_per_metre[0]), float(pixels_per_metre[1])
+    c, s = math.cos(heading), math.sin(heading)
+    x, y = float(position[0]), float(position[1])
+    u, v = float(anchor[0]), float(anchor[1])
+    return np.array([[-s * kx, c * kx, u - kx * (c * y - s * x)], [-c * ky, -s * ky, v + ky * (c * x + s * y)]])
 
 
 def north_up_affine(centre, pixels_per_metre: float, size: tuple[int, int]) -> np.ndarray:
@@ -101,32 +105,25 @@ def box_corners(centres: np.ndarray, headings: np.ndarray, lengths, widths, affi
     return out
 
 
-def boxes_in_view(rows: np.ndarray, affine: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, list[int]]:
-    """Pixel corners of the boxes (rows of x, y, heading, length, width) that may show in
-    an image of `size` = (width, height) under the world -> image map `affine`, and
-    their row indices. Culled on the centres, with a margin of the largest half-diagonal."""
-    (a, b, tx), (d, e, ty) = affine.tolist()
-    x, y = rows[:, 0], rows[:, 1]
-    col, row = a * x + b * y + tx, d * x + e * y + ty
-    margin = 0.5 * float(np.hypot(rows[:, 3], rows[:, 4]).max()) * max(np.hypot(a, d), np.hypot(b, e)) + 1.0
-    inside = (col > -margin) & (col < size[0] + margin) & (row > -margin) & (row < size[1] + margin)
-    indices = np.flatnonzero(inside).tolist()
-    kept = rows[indices]
-    return box_corners(kept[:, :2], kept[:, 2], kept[:, 3], kept[:, 4], affine), indices
-
-
 def fill_convex(
     image: np.ndarray, polygons: np.ndarray, colour=None, colours=None, antialias: bool = False
 ) -> None:
     """Fill convex polygons (N, K, 2) given in fractional pixels, one at a time, in order
     (later ones on top). `colour` is one colour for all (a number, or a tuple with one
-    number per channel); `colours` a sequence of N colours instead."""
-    points = fixed(polygons)
+    number per channel); `colours` a sequence of N colours instead. Polygons wholly
+    outside the image are skipped."""
+    if len(polygons) == 0:
+        return
+    height, width = image.shape[:2]
+    lo, hi = polygons.min(axis=1), polygons.max(axis=1)
+    inside = (hi[:, 0] > -0.5) & (hi[:, 1] > -0.5) & (lo[:, 0] < width - 0.5) & (lo[:, 1] < height - 0.5)
+    indices = np.flatnonzero(inside).tolist()
+    points = fixed(polygons[indices])
     if colours is None:
-        colours = [int(colour) if np.ndim(colour) == 0 else tuple(int(v) for v in colour)] * len(points)
+        colours = [int(colour) if np.ndim(colour) == 0 else tuple(int(v) for v in colour)] * len(polygons)
     line = cv2.LINE_AA if antialias else cv2.LINE_8
-    for polygon, value in zip(points, colours):
-        cv2.fillConvexPoly(image, polygon, value, line, SHIFT)
+    for polygon, i in zip(points, indices):
+        cv2.fillConvexPoly(image, polygon, colours[i], line, SHIFT)
 
 
 def area_resize(image: np.ndarray, size: int | tuple[int, int]) -> np.ndarray:
