@@ -34,6 +34,7 @@ class RouteFollower:
         noise: float = 0.0,
         noise_hold: int = 5,
         yield_gap: float = 3.0,
+        stop_before: float = 9.0,
         seed: int | None = None,
     ):
         self.target_speed = target_speed
@@ -41,6 +42,7 @@ class RouteFollower:
         self.noise = noise
         self.noise_hold = noise_hold
         self.yield_gap = yield_gap
+        self.stop_before = stop_before
         self.rng = np.random.default_rng(seed)
         self._held = np.zeros(2)
         self._hold_left = 0
@@ -64,7 +66,9 @@ class RouteFollower:
             desired = 4.0 + 1.5 * ego.speed
             acceleration = min(acceleration, 3.0 * (gap - desired) / desired)
         if self._must_yield(task):
-            acceleration = min(acceleration, -ego.speed * 2.0)
+            # Stop at a line `stop_before` metres before the entry point, clear of the circle.
+            to_line = task.route.checkpoint_s[0] - self.stop_before - task.projection.progress
+            acceleration = min(acceleration, -(ego.speed**2) / (2.0 * max(to_line, 0.3)))
         action = np.array([acceleration / ACCELERATION_RANGE, steering / STEERING_RANGE])
         if self.noise > 0:
             if self._hold_left == 0:
@@ -104,7 +108,7 @@ class RouteFollower:
         route, proj = task.route, task.projection
         entry_s = route.checkpoint_s[0]
         to_entry = entry_s - proj.progress
-        if not 0.0 < to_entry < 12.0:
+        if not self.stop_before - 1.0 < to_entry < self.stop_before + 12.0:
             return False
         entry_point = route.position_at(entry_s)
         for vehicle in task.road.vehicles:

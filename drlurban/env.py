@@ -50,7 +50,7 @@ DISCRETE_ACTIONS = tuple((a, s) for a in (-3.0, 0.0, 3.0) for s in (-0.2, 0.0, 0
 #: 50 m of the centre (measured in tests/test_env.py::test_dense_traffic_density).
 SCENARIOS = {
     "empty": scene.TrafficConfig(),
-    "dense": scene.TrafficConfig(initial_vehicles=16, spawn_rate=0.25),
+    "dense": scene.TrafficConfig(initial_vehicles=18, spawn_rate=0.2),
 }
 TERMINATIONS = ("collision", "off_road", "off_route", "goal", "time_limit")
 NEAR_RADIUS = 50.0  # [m], for "vehicles_near"

@@ -37,7 +37,8 @@ class KinematicObservation:
     Ego: speed / 10, sin and cos of the heading error to the route, lateral offset / 4,
     progress / route length. Then the `N` nearest other vehicles within `RANGE` metres, in
     the ego's frame (x forward, y right), nearest first: presence (1/0), dx / RANGE,
-    dy / RANGE, dvx / 10, dvy / 10; absent vehicles are zeros.
+    dy / RANGE, dvx / 10, dvy / 10; absent vehicles are zeros. Every entry is clipped to
+    [-5, 5].
     """
 
     N = 6
@@ -46,7 +47,7 @@ class KinematicObservation:
     def __init__(self, env):
         self.env = env
         size = 5 + 5 * self.N
-        self.space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
+        self.space = spaces.Box(-5.0, 5.0, shape=(size,), dtype=np.float32)
 
     def reset(self) -> None:
         pass
@@ -80,4 +81,4 @@ class KinematicObservation:
         others.sort(key=lambda item: item[0])
         for k, (_, rel, vel) in enumerate(others[: self.N]):
             out[5 + 5 * k : 10 + 5 * k] = (1.0, rel[0] / self.RANGE, rel[1] / self.RANGE, vel[0] / 10.0, vel[1] / 10.0)
-        return out
+        return np.clip(out, -5.0, 5.0)

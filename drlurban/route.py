@@ -76,8 +76,8 @@ class Route:
         checkpoint_tolerance: float = 4.5,
     ):
         last = network.get_lane(ROUTE_LANES[-1])
-        exit_start = network.get_lane(ROUTE_LANES[-1]).position(0, 0)
-        goal_longitudinal = goal_distance - float(np.linalg.norm(exit_start))
+        # The west exit road runs along x: the goal lies `goal_distance` west of the centre.
+        goal_longitudinal = goal_distance - abs(float(last.position(0, 0)[0]))
         pieces = []
         for index in ROUTE_LANES:
             lane = network.get_lane(index)

@@ -37,21 +37,34 @@ EXIT_DESTINATIONS = ("exr", "nxr", "wxr", "sxr")
 _OWN_EXIT = {"south": "sxr", "east": "exr", "north": "nxr", "west": "wxr"}
 
 
-class EgoVehicle(Vehicle):
-    """highway-env's kinematic bicycle, steered and accelerated by the agent itself.
+class BrakeToStop:
+    """Braking stops a car; it never drives it backwards.
 
-    Action: {"acceleration": m/s^2, "steering": front-wheel angle in rad}. Braking stops
-    the car and never drives it backwards (as a brake pedal in CARLA).
+    highway-env's vehicles accept any negative acceleration down to MIN_SPEED = -40 m/s, so
+    an IDM vehicle squeezed behind another in a queue reverses at several m/s (seen here at
+    -7 m/s, backing across the roundabout's island). Mixed in before a highway-env vehicle
+    class, this bounds each tick's deceleration so that the speed ends at zero.
     """
 
     MIN_SPEED = 0.0
-    MAX_SPEED = 20.0
 
     def step(self, dt: float) -> None:
         self.clip_actions()
-        # A brake pedal stops the car; it does not reverse it.
         self.action["acceleration"] = max(self.action["acceleration"], -self.speed / dt)
         super().step(dt)
+
+
+class EgoVehicle(BrakeToStop, Vehicle):
+    """highway-env's kinematic bicycle, steered and accelerated by the agent itself.
+
+    Action: {"acceleration": m/s^2, "steering": front-wheel angle in rad}.
+    """
+
+    MAX_SPEED = 20.0
+
+
+class TrafficVehicle(BrakeToStop, IDMVehicle):
+    """highway-env's IDM (car following) and MOBIL (lane changes) vehicle, braking to a stop."""
 
 
 @dataclass(frozen=True)
@@ -59,8 +72,8 @@ class Simulation:
     """The classes that simulate a scene.
 
     `network` and `road` subclass highway-env's `RoadNetwork` and `Road`; `ego` subclasses
-    `EgoVehicle`; `other` subclasses highway-env's `IDMVehicle`. The stock record uses
-    highway-env's classes unchanged.
+    `EgoVehicle`; `other` subclasses `TrafficVehicle`. The stock record uses highway-env's
+    road classes unchanged and its vehicles with only `BrakeToStop` added.
     """
 
     name: str
@@ -70,7 +83,7 @@ class Simulation:
     other: type
 
 
-STOCK = Simulation("stock", RoadNetwork, Road, EgoVehicle, IDMVehicle)
+STOCK = Simulation("stock", RoadNetwork, Road, EgoVehicle, TrafficVehicle)
 
 
 def build_network(network_cls: type = RoadNetwork) -> RoadNetwork:
@@ -116,6 +129,7 @@ class TrafficConfig:
     ego_clearance: float = 20.0  # least distance between a new vehicle and the ego [m]
     placement_radius: float = 70.0  # initial vehicles lie within this of the centre [m]
     despawn_distance: float = 95.0  # vehicles farther than this from the centre leave [m]
+    deadlock_time: float = 3.0  # a car stopped this long is checked for a deadlock [s]
 
 
 class Traffic:
@@ -128,7 +142,15 @@ class Traffic:
     spot is clear. Each vehicle picks a random exit (never the one beside its own entry)
     and drives it with highway-env's IDM (longitudinal) and MOBIL (lane change) models,
     at a desired speed drawn from `speed_range`. Vehicles that are far away, or that crashed
-    into each other, leave the scene. All randomness comes from the env's `np_random`.
+    into each other, leave the scene.
+
+    Deadlocks: highway-env's IDM vehicles do not yield, and where lanes join its neighbour
+    search can make two cars (or a ring of them) each wait for the other: a car on the
+    inner lane waits for the car beside it on the lane it wants to take, which waits for a
+    car entering ahead of it, which waits for the first. All of them then wait for ever and
+    the roundabout fills up until nothing moves. A car stopped for `deadlock_time` seconds
+    whose chain of cars it waits for (front car on its lane and on its target lane) leads
+    back to itself leaves the scene, which frees the others. All randomness comes from the env's `np_random`.
     """
 
     def __init__(self, road, config: TrafficConfig, sim: Simulation, ego: Vehicle):
@@ -136,6 +158,7 @@ class Traffic:
         self.config = config
         self.sim = sim
         self.ego = ego
+        self.stopped_for: dict[int, float] = {}  # id(vehicle) -> seconds at standstill
 
     # -- the initial population -----------------------------------------------------
     def populate(self) -> None:
@@ -162,16 +185,16 @@ class Traffic:
     # -- every tick -----------------------------------------------------------------
     def tick(self, dt: float) -> None:
         """Remove vehicles that left or crashed into each other; start new ones."""
-        keep = [self.ego]
+        leaving = []
         for vehicle in self.road.vehicles:
             if vehicle is self.ego:
                 continue
             far = np.linalg.norm(vehicle.position) > self.config.despawn_distance
-            if far or (vehicle.crashed and not self.ego.crashed):
-                continue
-            keep.append(vehicle)
-        if len(keep) != len(self.road.vehicles):
-            self.road.vehicles[:] = [v for v in self.road.vehicles if any(v is k for k in keep)]
+            if far or (vehicle.crashed and not self.ego.crashed) or self._deadlocked(vehicle, dt):
+                leaving.append(vehicle)
+        for vehicle in leaving:
+            self.road.vehicles.remove(vehicle)
+            self.stopped_for.pop(id(vehicle), None)
         if self.config.spawn_rate <= 0:
             return
         rng = self.road.np_random
@@ -185,6 +208,33 @@ class Traffic:
                 continue
             destinations = [d for d in EXIT_DESTINATIONS if d != _OWN_EXIT[approach]]
             self._add(straight, longitudinal, destinations[int(rng.integers(len(destinations)))], rng)
+
+    def _deadlocked(self, vehicle, dt: float) -> bool:
+        if vehicle.speed > 0.05:
+            self.stopped_for.pop(id(vehicle), None)
+            return False
+        waited = self.stopped_for.get(id(vehicle), 0.0) + dt
+        self.stopped_for[id(vehicle)] = waited
+        if waited < self.config.deadlock_time:
+            return False
+        # Depth-first search along "waits for": the car in front on the current lane and,
+        # while changing lanes or taking an exit, on the target lane.
+        stack, seen = [vehicle], set()
+        while stack:
+            current = stack.pop()
+            for blocker in self._blockers(current):
+                if blocker is vehicle:
+                    return True
+                if blocker is self.ego or blocker.speed > 0.05 or id(blocker) in seen:
+                    continue
+                seen.add(id(blocker))
+                stack.append(blocker)
+        return False
+
+    def _blockers(self, vehicle) -> list:
+        lanes = {vehicle.lane_index, getattr(vehicle, "target_lane_index", vehicle.lane_index)}
+        fronts = [self.road.neighbour_vehicles(vehicle, lane)[0] for lane in sorted(lanes)]
+        return [front for front in fronts if front is not None]
 
     def count_within(self, radius: float) -> int:
         """Other vehicles within `radius` metres of the roundabout's centre."""
