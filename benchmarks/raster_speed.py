@@ -70,6 +70,8 @@ def main() -> None:
 
     env = gym.make("drlurban/Roundabout-v0", scenario="dense", observation="birdview").unwrapped
     front = drlurban.frontview.FrontView(env, {})
+    # A second bird-view fed the same ticks, to time the history bookkeeping apart.
+    shadow = drlurban.birdview.BirdView(env, {})
     stock64 = grayscale_observation(64, 1.6)
     stock256 = grayscale_observation(256, 6.4)
     # The same observation classes, pointed at our scene.
@@ -92,11 +94,11 @@ def main() -> None:
     follower = RouteFollower(seed=seed)
     env.reset(seed=seed)
     front.reset()
-    ticks = env.observation.tick
+    shadow.reset()
 
     def bookkeeping():
-        for _ in range(4):
-            ticks()
+        for _ in range(env.config["frame_skip"]):
+            shadow.tick()
 
     stock_envs = (stock64, stock256)
     while len(times[names[0]]) < args.frames:
@@ -105,13 +107,12 @@ def main() -> None:
         if terminated or truncated:
             seed += 1
             env.reset(seed=seed)
+            shadow.reset()
             continue
         view = env.observation
         times[names[0]].append(timed(view.observe))
         times[names[1]].append(timed(lambda: view.render(256)))
-        state = [s for s in view._history]
         times[names[2]].append(timed(bookkeeping))
-        view._history, view._tick = state, view._tick - 4  # undo the extra ticks
         times[names[3]].append(timed(front.observe))
         newest = view.window()[0]
         centres = raster.apply(view.view_affine(newest.ego, 256), newest.others[:, :2])
