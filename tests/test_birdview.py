@@ -241,3 +241,23 @@ def test_area_resize_matches_inter_area():
     direct = cv2.resize(image, (64, 64), interpolation=cv2.INTER_AREA).astype(int)
     assert np.abs(raster.area_resize(image, 64).astype(int) - direct).max() <= 1
     assert np.array_equal(raster.area_resize(image, 48), cv2.resize(image, (48, 48), interpolation=cv2.INTER_AREA))
+
+
+def test_scene_picture_is_north_up(env):
+    from drlurban.render import render_scene
+
+    far = (400.0, 400.0, 0.0)  # off the picture
+    place(env, far)
+    background = render_scene(env, inset=False).astype(int)
+    assert background.shape == (600, 600, 3)
+    # 5 px/m, the world origin at pixel (299.5, 299.5): x east to the right, y south down
+    for ego, others, expected, size in (
+        ((45.0, 40.0, 0.0), [], (524.5, 499.5), (25, 10)),  # the ego, heading east
+        (far, [(-40.0, -40.0, NORTH)], (99.5, 99.5), (10, 25)),  # another car, heading north
+    ):
+        place(env, ego, others)
+        changed = np.abs(render_scene(env, inset=False).astype(int) - background).sum(axis=2)
+        col, row = centroid(changed.astype(float))
+        assert abs(col - expected[0]) < 0.5 and abs(row - expected[1]) < 0.5
+        rows, cols = np.nonzero(changed > 100)
+        assert abs(cols.max() - cols.min() - size[0]) <= 1 and abs(rows.max() - rows.min() - size[1]) <= 1
