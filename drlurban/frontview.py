@@ -40,6 +40,8 @@ FACES = {
 }
 #: Brightness of each face (a fixed light from above and ahead).
 SHADING = {"front": 0.85, "rear": 0.85, "right": 0.65, "left": 0.65, "top": 1.0}
+_FACE_NAMES = tuple(FACES)
+_FACE_INDICES = np.array([FACES[name] for name in _FACE_NAMES])
 NEAR = 0.1  # [m], the camera's near plane
 
 
@@ -114,6 +116,7 @@ class FrontView:
         self._ground_ahead = np.where(beyond, far, ground_ahead + c.camera_offset[0]).astype(np.float32)
         self._ground_right = np.where(beyond, far, t * xn + c.camera_offset[1]).astype(np.float32)
         self._lut = self._palette()
+        self._face_colours = [raster.scaled_colour(c.vehicle_colour, SHADING[name]) for name in _FACE_NAMES]
         self._roadmap = None
 
     def _palette(self) -> np.ndarray:
@@ -211,25 +214,33 @@ class FrontView:
             axis=1,
         )  # (N, 8, 3)
         cam = self.to_camera(corners.reshape(-1, 3)).reshape(-1, 8, 3)
-        colours = {face: raster.scaled_colour(c.vehicle_colour, b) for face, b in SHADING.items()}
-        for k in range(len(rows)):
-            x, y, heading, length, width = rows[k]
-            f = np.array([np.cos(heading), np.sin(heading)])
-            r = np.array([-f[1], f[0]])
-            to_camera = position[:2] - rows[k, :2]
-            facing = {
-                "front": to_camera @ f > length / 2,
-                "rear": to_camera @ f < -length / 2,
-                "right": to_camera @ r > width / 2,
-                "left": to_camera @ r < -width / 2,
-                "top": position[2] > c.vehicle_height,
-            }
-            for face, indices in FACES.items():
-                if not facing[face]:
-                    continue
-                polygon = _clip_near(cam[k, list(indices)])
+        # Which faces look towards the camera: the camera lies beyond the face's plane.
+        c_h, s_h = np.cos(rows[:, 2]), np.sin(rows[:, 2])
+        dx, dy = position[0] - rows[:, 0], position[1] - rows[:, 1]
+        along, across = dx * c_h + dy * s_h, -dx * s_h + dy * c_h
+        facing = np.stack(
+            [
+                along > rows[:, 3] / 2,  # front
+                across > rows[:, 4] / 2,  # right
+                along < -rows[:, 3] / 2,  # rear
+                across < -rows[:, 4] / 2,  # left
+                np.full(len(rows), position[2] > c.vehicle_height),  # top
+            ],
+            axis=1,
+        )
+        faces = cam[:, _FACE_INDICES]  # (N, 5, 4, 3)
+        depth = faces[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pixels = raster.fixed(self.project(faces.reshape(-1, 3)).reshape(faces.shape[:3] + (2,)))
+        in_front = (depth >= NEAR).all(axis=2)
+        behind = (depth < NEAR).all(axis=2)
+        for k, f in zip(*np.nonzero(facing & ~behind)):  # far to near, in FACES order
+            if in_front[k, f]:
+                cv2.fillConvexPoly(image, pixels[k, f], self._face_colours[f], cv2.LINE_8, raster.SHIFT)
+            else:
+                polygon = _clip_near(faces[k, f])
                 if len(polygon) >= 3:
-                    raster.fill_convex(image, self.project(polygon)[None], colours[face])
+                    raster.fill_convex(image, self.project(polygon)[None], self._face_colours[f])
 
 
 def _clip_near(polygon: np.ndarray) -> np.ndarray:
