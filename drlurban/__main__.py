@@ -9,9 +9,10 @@ import sys
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m drlurban", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    from drlurban import demo
+    from drlurban import demo, vae_cli
 
     demo.add_parser(commands)
+    vae_cli.add_parsers(commands)
     args = parser.parse_args(argv)
     return int(args.run(args) or 0)
 

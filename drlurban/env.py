@@ -35,7 +35,8 @@ import numpy as np
 from gymnasium import spaces
 
 from drlurban import scene
-from drlurban.observations import OBSERVATIONS, make_observation
+from drlurban.observations import accepted as accepted_observations
+from drlurban.observations import make_observation
 from drlurban.reward import OFF_ROUTE_SHAPES, default_reward_config, reward_terms
 from drlurban.roadmap import RoadMap
 from drlurban.route import CHECKPOINTS, Route
@@ -143,7 +144,7 @@ class RoundaboutTask(gym.Env):
         c = self.config
         _check_choice("scenario", c["scenario"], SCENARIOS)
         _check_choice("action_type", c["action_type"], ACTION_TYPES)
-        _check_choice("observation", c["observation"], OBSERVATIONS)
+        _check_choice("observation", c["observation"], accepted_observations())
         _check_choice("off_route_shape", c["reward"]["off_route_shape"], OFF_ROUTE_SHAPES)
         if not isinstance(c["frame_skip"], (int, np.integer)) or c["frame_skip"] < 1:
             raise ValueError(f"frame_skip must be a positive integer, got {c['frame_skip']!r}")

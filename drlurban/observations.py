@@ -8,6 +8,7 @@ at every decision. New types register themselves in `OBSERVATIONS`.
 
 from __future__ import annotations
 
+import importlib
 from typing import Callable
 
 import numpy as np
@@ -24,10 +25,21 @@ def register(name: str):
     return decorator
 
 
-def make_observation(name: str, env):
+#: Observation types defined in their own modules, imported when first asked for.
+MODULES = {"birdview": "drlurban.birdview", "front": "drlurban.frontview", "latent": "drlurban.latent"}
+
+
+def accepted() -> list[str]:
+    return sorted(set(OBSERVATIONS) | set(MODULES))
+
+
+def make_observation(name: str, env, config: dict | None = None):
+    """The observation type `name` for `env`, with its own settings `config` if given."""
+    if name not in OBSERVATIONS and name in MODULES:
+        importlib.import_module(MODULES[name])
     if name not in OBSERVATIONS:
-        raise ValueError(f"unknown observation {name!r}; accepted: {sorted(OBSERVATIONS)}")
-    return OBSERVATIONS[name](env)
+        raise ValueError(f"unknown observation {name!r}; accepted: {accepted()}")
+    return OBSERVATIONS[name](env) if config is None else OBSERVATIONS[name](env, config)
 
 
 @register("kinematic")
