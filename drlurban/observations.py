@@ -9,6 +9,7 @@ at every decision. New types register themselves in `OBSERVATIONS`.
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import asdict, fields, is_dataclass
 from typing import Callable
 
@@ -26,10 +27,21 @@ def register(name: str):
     return decorator
 
 
-def make_observation(name: str, env):
+#: Observation types defined in their own modules, imported when first asked for.
+MODULES = {"birdview": "drlurban.birdview", "front": "drlurban.frontview", "latent": "drlurban.latent"}
+
+
+def accepted() -> list[str]:
+    return sorted(set(OBSERVATIONS) | set(MODULES))
+
+
+def make_observation(name: str, env, config: dict | None = None):
+    """The observation type `name` for `env`, with its own settings `config` if given."""
+    if name not in OBSERVATIONS and name in MODULES:
+        importlib.import_module(MODULES[name])
     if name not in OBSERVATIONS:
-        raise ValueError(f"unknown observation {name!r}; accepted: {sorted(OBSERVATIONS)}")
-    return OBSERVATIONS[name](env)
+        raise ValueError(f"unknown observation {name!r}; accepted: {accepted()}")
+    return OBSERVATIONS[name](env) if config is None else OBSERVATIONS[name](env, config)
 
 
 def observation_settings(cls, overrides: dict | None, name: str):
@@ -126,8 +138,3 @@ class KinematicObservation:
         for k, (_, rel, vel) in enumerate(others[: self.N]):
             out[5 + 5 * k : 10 + 5 * k] = (1.0, rel[0] / self.RANGE, rel[1] / self.RANGE, vel[0] / 10.0, vel[1] / 10.0)
         return np.clip(out, -5.0, 5.0)
-
-
-# The image observations live in their own modules; importing them registers them.
-import drlurban.birdview  # noqa: E402,F401  ("birdview")
-import drlurban.frontview  # noqa: E402,F401  ("front")

@@ -2,7 +2,8 @@
 
 Road gray, route blue, other vehicles green, the ego red, the goal a white ring; in the
 top-right corner, magnified twice, what the agent sees (its bird-view or front-view
-observation; a bird-view without history when the agent's observation is not an image).
+observation, the bird-view beneath a latent observation, or else a bird-view without
+history).
 
 The drawing helpers are the rasterizer's (drlurban.raster): the road is the RoadMap's
 raster, drawn once per env into a world canvas and cut out for each picture.
@@ -75,8 +76,10 @@ def agent_view(env, scene: _Scene | None = None) -> np.ndarray:
     from drlurban.frontview import FrontView
 
     observation = getattr(env, "observation", None)
-    if isinstance(observation, (BirdView, FrontView)):
-        return observation.observe()
+    # an image observation, or one built on a bird-view (the latent observation)
+    for candidate in (observation, getattr(observation, "birdview", None)):
+        if isinstance(candidate, (BirdView, FrontView)):
+            return candidate.observe()
     scene = scene or _scene(env, PIXELS_PER_METRE)
     if scene.agent_view is None:
         scene.agent_view = BirdView(env, BirdViewConfig(history=False))
