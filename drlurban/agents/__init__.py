@@ -1,0 +1,22 @@
+"""The reinforcement-learning agents of the paper and the shared training machinery.
+
+* `ddqn.DDQN`  - Double DQN with Q-weighted exploration (discrete actions)
+* `td3.TD3`    - TD3 with the paper's scheduled exploration noise
+* `sac.SAC`    - SAC with a value network (2018), or the 2019 version (`variant="2019"`)
+* `ddpg.DDPG`  - the front-view-image DDPG baseline (Lillicrap et al.'s pixel settings)
+
+`train()` runs any of them on a gymnasium env, `evaluate()` measures a saved agent,
+`load()` reads one back; `cli` holds the `train` / `evaluate` command-line parsers.
+"""
+
+from drlurban.agents.buffer import ReplayBuffer
+from drlurban.agents.ddpg import DDPG, DDPGConfig
+from drlurban.agents.ddqn import DDQN, DDQNConfig
+from drlurban.agents.loop import ALGOS, CHECKPOINT_NAMES, evaluate, load, make_config, run_episodes, summarize, train
+from drlurban.agents.sac import SAC, SACConfig
+from drlurban.agents.td3 import TD3, TD3Config
+
+__all__ = [
+    "ALGOS", "CHECKPOINT_NAMES", "DDPG", "DDPGConfig", "DDQN", "DDQNConfig", "ReplayBuffer", "SAC", "SACConfig",
+    "TD3", "TD3Config", "evaluate", "load", "make_config", "run_episodes", "summarize", "train",
+]

@@ -1,0 +1,146 @@
+"""Double DQN (van Hasselt et al., 2016) with the paper's Q-weighted exploration.
+
+Paper (Chen, Yuan, Tomizuka 2019), Sec. III-A, IV-B and IV-C:
+
+* An online network Q(s, a; theta) and a target network Q(s, a; theta') of the same shape:
+  after the (frozen) visual encoding, 5 dense layers, hidden layers from 256 down to 32
+  nodes, and one output per discrete action. Ours: latent -> 256 -> 128 -> 64 -> 32 ->
+  |A|, ReLU between them (the paper names no activation). Adam, learning rate 1e-3.
+* Transitions (s, a, r, s') go to a replay buffer D; each step a uniform mini-batch is drawn
+  and Q is regressed onto the Double-DQN target, which selects the next action with the
+  online network and evaluates it with the target network:
+
+      y = r + gamma * Q(s', argmax_a' Q(s', a'; theta); theta')           (paper eq. 3)
+      min_theta  sum (y - Q(s, a; theta))^2
+
+  (y drops the bootstrap term when s' is terminal.)
+* The target follows the online network. The paper's DQN paragraph copies theta to theta'
+  every tau steps; by default we use the soft update theta' <- tau theta + (1 - tau) theta'
+  with tau = 0.005 each step, the authors' later setting. `tau=1.0,
+  target_update_interval=N` gives the hard copy every N updates.
+* Exploration: epsilon-greedy, except that "the random actions are sampled according to each
+  action's Q values, where actions with bigger Q values will be sampled more frequently". The
+  paper gives no formula; ours is a softmax over the Q values of the state, normalised to
+  [0, 1] so that it does not depend on the scale of the rewards:
+
+      q~(a) = (Q(s, a) - min_b Q(s, b)) / (max_b Q(s, b) - min_b Q(s, b))
+      P(a)  = exp(q~(a) / kappa) / sum_b exp(q~(b) / kappa)
+
+  With the default temperature kappa = 1 the best action is e (about 2.7) times as likely as
+  the worst; equal Q values give the uniform distribution. `exploration="uniform"` is the
+  ordinary epsilon-greedy (for ablations). epsilon decays linearly from `epsilon_start` to
+  `epsilon_end` over `epsilon_decay_steps` training steps (the paper gives no schedule; we
+  reuse the T = 100k decay time of its TD3 noise).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from drlurban.agents.common import Agent, adam, mlp, polyak_
+
+
+@dataclass
+class DDQNConfig:
+    hidden_sizes: tuple[int, ...] = (256, 128, 64, 32)  # + the output layer: 5 dense layers
+    learning_rate: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 0.005
+    target_update_interval: int = 1  # updates between target updates
+    batch_size: int = 256
+    buffer_size: int = 100_000
+    learning_starts: int = 1000  # uniformly random actions before this step; no updates
+    exploration: str = "q_weighted"  # "q_weighted" (the paper) or "uniform"
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.05
+    epsilon_decay_steps: int = 100_000
+    temperature: float = 1.0  # kappa
+
+
+def q_weighted_probabilities(q: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+    """P(a) = softmax(q~(a) / kappa) with q~ the Q values of one state rescaled to [0, 1]."""
+    q = np.asarray(q, dtype=np.float64)
+    spread = q.max() - q.min()
+    if not np.isfinite(spread) or spread <= 0.0:
+        return np.full(q.shape, 1.0 / q.size)
+    logits = (q - q.min()) / spread / temperature
+    p = np.exp(logits - logits.max())
+    return p / p.sum()
+
+
+def linear_epsilon(step: int, start: float, end: float, decay_steps: int) -> float:
+    frac = min(1.0, step / decay_steps) if decay_steps > 0 else 1.0
+    return start + frac * (end - start)
+
+
+class DDQN(Agent):
+    name = "ddqn"
+    Config = DDQNConfig
+    loss_names = ("loss_q", "q_mean")
+
+    def __init__(self, observation_space, action_space, config: DDQNConfig | None = None, seed: int = 0, device: str = "cpu"):
+        super().__init__(observation_space, action_space, config, seed, device)
+        c = self.config
+        if c.exploration not in ("q_weighted", "uniform"):
+            raise ValueError(f"exploration must be 'q_weighted' or 'uniform', got {c.exploration!r}")
+        n_obs, n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
+        sizes = (n_obs, *c.hidden_sizes, n_actions)
+        self.q = mlp(sizes).to(self.device)  # Q(s, .; theta)
+        self.q_target = mlp(sizes).to(self.device)  # Q(s, .; theta')
+        self.q_target.load_state_dict(self.q.state_dict())
+        self.q_target.requires_grad_(False)
+        self.nets.update(dict(q=self.q, q_target=self.q_target))
+        self.optimizers["adam"] = adam([{"params": self.q.parameters()}], lr=c.learning_rate)
+
+    @torch.no_grad()
+    def q_values(self, obs) -> np.ndarray:
+        x, single = self.obs_tensor(obs)
+        q = self.q(x.flatten(1)).cpu().numpy()
+        return q[0] if single else q
+
+    def act(self, obs, deterministic: bool = True):
+        if deterministic:
+            q = self.q_values(obs)
+            return int(np.argmax(q)) if q.ndim == 1 else q.argmax(axis=1)
+        return self._epsilon_greedy(obs, self.config.epsilon_end)
+
+    def epsilon(self, step: int) -> float:
+        c = self.config
+        return linear_epsilon(step, c.epsilon_start, c.epsilon_end, c.epsilon_decay_steps)
+
+    def explore(self, obs, step: int, episode_step: int):
+        return self._epsilon_greedy(obs, self.epsilon(step))
+
+    def _epsilon_greedy(self, obs, epsilon: float) -> int:
+        n = int(self.action_space.n)
+        if self.rng.random() >= epsilon:
+            return int(np.argmax(self.q_values(obs)))
+        if self.config.exploration == "uniform":
+            return int(self.rng.integers(n))
+        p = q_weighted_probabilities(self.q_values(obs), self.config.temperature)
+        return int(self.rng.choice(n, p=p))
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        c = self.config
+        s, a, r = batch["obs"].flatten(1), batch["action"].long(), batch["reward"]
+        s2, d = batch["next_obs"].flatten(1), batch["terminated"]
+
+        with torch.no_grad():
+            a_star = self.q(s2).argmax(dim=1, keepdim=True)  # argmax_a' Q(s', a'; theta)
+            y = r + c.gamma * (1.0 - d) * self.q_target(s2).gather(1, a_star).squeeze(1)
+        q_sa = self.q(s).gather(1, a.unsqueeze(1)).squeeze(1)  # Q(s, a; theta)
+        loss = F.mse_loss(q_sa, y)
+
+        opt = self.optimizers["adam"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+        self.n_updates += 1
+        if self.n_updates % c.target_update_interval == 0:
+            polyak_(self.q_target.parameters(), self.q.parameters(), c.tau)
+        return {"loss_q": loss.detach(), "q_mean": q_sa.detach().mean()}
