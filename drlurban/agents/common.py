@@ -62,8 +62,8 @@ class EnsembleMLP(nn.Module):
                 w, b = w[members], b[members]
             if detach:
                 w, b = w.detach(), b.detach()
-            if x.dim() == 2:
-                x = x.expand(w.shape[0], *x.shape)
+            if x.dim() == 2:  # one input for all members: copy it (bmm is slow on stride-0 views)
+                x = x.expand(w.shape[0], *x.shape).contiguous()
             x = torch.baddbmm(b, x, w)
             if k < last:
                 x = F.leaky_relu(x, self.negative_slope) if self.negative_slope else F.relu(x)

@@ -124,14 +124,18 @@ class DDQN(Agent):
         p = q_weighted_probabilities(self.q_values(obs), self.config.temperature)
         return int(self.rng.choice(n, p=p))
 
+    @torch.no_grad()
+    def td_target(self, r: torch.Tensor, s2: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+        """y = r + gamma (1 - d) Q(s', argmax_a' Q(s', a'; theta); theta')."""
+        a_star = self.q(s2).argmax(dim=1, keepdim=True)  # selected by the online network
+        return r + self.config.gamma * (1.0 - d) * self.q_target(s2).gather(1, a_star).squeeze(1)  # valued by the target
+
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         c = self.config
         s, a, r = batch["obs"].flatten(1), batch["action"].long(), batch["reward"]
         s2, d = batch["next_obs"].flatten(1), batch["terminated"]
 
-        with torch.no_grad():
-            a_star = self.q(s2).argmax(dim=1, keepdim=True)  # argmax_a' Q(s', a'; theta)
-            y = r + c.gamma * (1.0 - d) * self.q_target(s2).gather(1, a_star).squeeze(1)
+        y = self.td_target(r, s2, d)
         q_sa = self.q(s).gather(1, a.unsqueeze(1)).squeeze(1)  # Q(s, a; theta)
         loss = F.mse_loss(q_sa, y)
 

@@ -1,0 +1,115 @@
+"""Gradient updates per second of our SAC and TD3 against Stable-Baselines3's, same layer
+sizes, batch 256, 64-d observations (the latent state) and 2-d actions, in one process.
+
+    python benchmarks/agent_speed.py [--updates 1000] [--threads 1] [--repeats 3]
+
+Both sides include drawing the mini-batch from their replay buffer. SB3's SAC is the 2019
+algorithm (twin target Q, learned temperature): compare it with ours `variant="2019"`; the
+paper's 2018 version (with a value network) is timed too. SB3's TD3 policy has no batch
+norm; ours has the paper's. The best of `--repeats` timings is reported for each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from drlurban.agents import SAC, TD3, ReplayBuffer, SACConfig, TD3Config
+
+OBS, ACT, BATCH = 64, 2, 256
+
+
+class LatentEnv(gym.Env):
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (ACT,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(OBS, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(OBS, np.float32), 0.0, False, False, {}
+
+
+def transitions(n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    return (rng.standard_normal((n, OBS)).astype(np.float32), rng.uniform(-1, 1, (n, ACT)).astype(np.float32),
+            rng.standard_normal(n).astype(np.float32), rng.standard_normal((n, OBS)).astype(np.float32))
+
+
+def best_rate(fn, updates: int, repeats: int) -> float:
+    fn(max(10, updates // 20))  # warm-up
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(updates)
+        rates.append(updates / (time.perf_counter() - t0))
+    return max(rates)
+
+
+def ours(agent_cls, config, n_fill: int):
+    agent = agent_cls(LatentEnv.observation_space, LatentEnv.action_space, config, seed=0)
+    buf = ReplayBuffer.for_spaces(LatentEnv.observation_space, LatentEnv.action_space, 100_000, seed=0)
+    for o, a, r, o2 in zip(*transitions(n_fill)):
+        buf.add(o, a, r, o2, False)
+
+    def run(n):
+        for _ in range(n):
+            agent.update(buf.sample(BATCH))
+    return run
+
+
+def sb3(algo: str, net_arch, n_fill: int):
+    from stable_baselines3 import SAC as SB3SAC, TD3 as SB3TD3
+    from stable_baselines3.common.logger import configure
+
+    env = LatentEnv()
+    if algo == "sac":
+        model = SB3SAC("MlpPolicy", env, learning_rate=3e-4, batch_size=BATCH, buffer_size=100_000,
+                       learning_starts=0, policy_kwargs=dict(net_arch=list(net_arch)), device="cpu", seed=0)
+    else:
+        model = SB3TD3("MlpPolicy", env, learning_rate=1e-3, batch_size=BATCH, buffer_size=100_000,
+                       learning_starts=0, policy_delay=2, policy_kwargs=dict(net_arch=list(net_arch)), device="cpu", seed=0)
+    model.set_logger(configure(None, []))
+    obs, act, rew, obs2 = transitions(n_fill)
+    for o, a, r, o2 in zip(obs, act, rew, obs2):
+        model.replay_buffer.add(o[None], o2[None], a[None], np.array([r]), np.array([False]), [{}])
+
+    def run(n):
+        model.train(gradient_steps=n, batch_size=BATCH)
+    return run
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--updates", type=int, default=1000)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--fill", type=int, default=10_000, help="transitions in the buffers")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    sac_arch, td3_arch = (256, 128, 64, 32), (64, 200, 20)
+    rows = [
+        ("SAC 2019 vs SB3 SAC", ours(SAC, SACConfig(variant="2019"), args.fill), sb3("sac", sac_arch, args.fill)),
+        ("SAC 2018 (paper) vs SB3 SAC", ours(SAC, SACConfig(variant="2018"), args.fill), None),
+        ("TD3 vs SB3 TD3", ours(TD3, TD3Config(), args.fill), sb3("td3", td3_arch, args.fill)),
+    ]
+    print(f"torch {torch.__version__}, {args.threads} thread(s), batch {BATCH}, {args.updates} updates x {args.repeats}")
+    sb3_sac = None
+    for name, mine, theirs in rows:
+        r_ours = best_rate(mine, args.updates, args.repeats)
+        if theirs is not None:
+            r_sb3 = best_rate(theirs, args.updates, args.repeats)
+            if "SAC" in name:
+                sb3_sac = r_sb3
+        else:
+            r_sb3 = sb3_sac
+        print(f"{name:30s} ours {r_ours:8.1f} upd/s   SB3 {r_sb3:8.1f} upd/s   ratio {r_ours / r_sb3:5.2f}x")
+
+
+if __name__ == "__main__":
+    main()

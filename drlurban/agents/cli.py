@@ -1,0 +1,121 @@
+"""Command-line parsers for `python -m drlurban train` and `python -m drlurban evaluate`.
+
+    python -m drlurban train --algo sac --scenario dense --steps 100000 --seed 0
+    python -m drlurban train --algo ddqn --scenario empty --set exploration=uniform
+    python -m drlurban evaluate runs/sac-dense-s0 --episodes 50 --csv results.csv
+
+The env is `gymnasium.make("drlurban/Roundabout-v0", scenario=..., action_type=...,
+observation=...)`; DDQN gets discrete actions, the others continuous ones. The paper's agents
+observe the 64-d latent state by default, the DDPG baseline the front-view image.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+from pathlib import Path
+
+ENV_ID = "drlurban/Roundabout-v0"
+ALGO_NAMES = ("ddqn", "td3", "sac", "ddpg")
+
+
+def env_kwargs_for(algo: str, scenario: str, observation: str | None) -> dict:
+    return {
+        "scenario": scenario,
+        "action_type": "discrete" if algo == "ddqn" else "continuous",
+        "observation": observation or ("front" if algo == "ddpg" else "latent"),
+    }
+
+
+def parse_overrides(pairs: list[str]) -> dict:
+    """["exploration=uniform", "alpha=0.1", "delta=(0.3,0.1)"] -> a dict of Python values."""
+    out = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise argparse.ArgumentTypeError(f"--set expects key=value, got {pair!r}")
+        try:
+            out[key.strip()] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[key.strip()] = value  # a bare string such as uniform
+    return out
+
+
+def add_train_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("train", help="train an agent on the roundabout task",
+                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--algo", choices=ALGO_NAMES, required=True)
+    p.add_argument("--scenario", choices=("empty", "dense"), default="dense")
+    p.add_argument("--observation", choices=("latent", "kinematic", "front"), default=None,
+                   help="default: latent (front for ddpg)")
+    p.add_argument("--steps", type=int, default=100_000, help="env steps in total")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--run-dir", default=None, help="default: runs/<algo>-<scenario>-s<seed>")
+    p.add_argument("--eval-every", type=int, default=5000)
+    p.add_argument("--eval-steps", type=int, default=1000)
+    p.add_argument("--checkpoint-every", type=int, default=None, help="default: --eval-every")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override an agent config field (repeatable), e.g. --set exploration=uniform")
+    p.add_argument("--no-save-buffer", action="store_true", help="do not save the replay buffer with checkpoints")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true", help="continue the run in --run-dir")
+    mode.add_argument("--overwrite", action="store_true", help="delete an existing --run-dir first")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=run_train)
+    return p
+
+
+def run_train(args: argparse.Namespace) -> Path:
+    from drlurban.agents.loop import train
+
+    run_dir = args.run_dir or f"runs/{args.algo}-{args.scenario}-s{args.seed}"
+    overrides = parse_overrides(args.overrides)
+    run = train(
+        args.algo, ENV_ID, steps=args.steps, seed=args.seed, run_dir=run_dir,
+        env_kwargs=env_kwargs_for(args.algo, args.scenario, args.observation),
+        config=overrides or None, eval_every=args.eval_every, eval_steps=args.eval_steps,
+        checkpoint_every=args.checkpoint_every, save_buffer=not args.no_save_buffer,
+        resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress, device=args.device,
+    )
+    print(f"run saved in {run}")
+    return run
+
+
+def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("evaluate", help="evaluate a trained agent",
+                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("agent", help="a run directory or a model.pt")
+    p.add_argument("--scenario", choices=("empty", "dense"), default=None, help="default: the run's")
+    p.add_argument("--observation", choices=("latent", "kinematic", "front"), default=None, help="default: the run's")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--csv", default=None, help="write one row an episode here")
+    p.add_argument("--json", default=None, help="write the summary here")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=run_evaluate)
+    return p
+
+
+def run_evaluate(args: argparse.Namespace) -> dict:
+    from drlurban.agents.loop import evaluate, load
+
+    agent_path = Path(args.agent)
+    run_dir = agent_path if agent_path.is_dir() else agent_path.parent
+    settings_path = run_dir / "config.json"
+    env_kwargs = dict(json.loads(settings_path.read_text()).get("env_kwargs", {})) if settings_path.exists() else {}
+    if not env_kwargs:
+        algo = load(agent_path).name
+        env_kwargs = env_kwargs_for(algo, args.scenario or "dense", args.observation)
+    if args.scenario:
+        env_kwargs["scenario"] = args.scenario
+    if args.observation:
+        env_kwargs["observation"] = args.observation
+    results = evaluate(agent_path, ENV_ID, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
+                       csv_path=args.csv, device=args.device)
+    summary = {k: v for k, v in results.items() if k != "per_episode"}
+    print(json.dumps(summary, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
+    return results
