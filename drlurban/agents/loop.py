@@ -159,9 +159,21 @@ def make_config(algo: str, overrides=None):
         unknown = set(overrides) - set(fields)
         if unknown:
             raise ValueError(f"unknown {algo} config fields: {sorted(unknown)}")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
+        values = {k: _like(getattr(cfg, k), v) for k, v in overrides.items()}
         cfg = dataclasses.replace(cfg, **values)
     return cfg
+
+
+def _like(default, value):
+    """`value` in the type of the field's default: JSON lists back to tuples, a command-line
+    2019 to "2019" for a string field, 1 to 1.0 for a float one."""
+    if isinstance(value, list):
+        return tuple(value)
+    if isinstance(default, str) and not isinstance(value, str):
+        return str(value)
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
 
 
 def load(path, device: str = "cpu"):
@@ -371,9 +383,10 @@ def train(
             row[k] = float(loss_sums[k]) / loss_counts[k] if loss_counts.get(k) else ""
         with open(csv_path, "a", newline="") as f:
             csv.DictWriter(f, fieldnames=columns).writerow(row)
-        train_returns.clear()
-        loss_sums.clear()
-        loss_counts.clear()
+        if t % eval_every == 0:  # an extra row at the end of a run leaves the sums to the next row on the grid
+            train_returns.clear()
+            loss_sums.clear()
+            loss_counts.clear()
         last_t, last_time = t, time.perf_counter()
         return row
 

@@ -1,0 +1,277 @@
+"""Unit checks of the agents against hand computations: the TD3 noise schedule, the DDQN
+target, the Q-weighted exploration, the SAC losses, save/load, the buffer, the CLI."""
+
+import argparse
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from drlurban.agents import DDPG, DDQN, SAC, TD3, ReplayBuffer, SACConfig, TD3Config, load, make_config, summarize
+from drlurban.agents.cli import add_evaluate_parser, add_train_parser, env_kwargs_for, parse_overrides
+from drlurban.agents.common import EnsembleMLP
+from drlurban.agents.ddqn import linear_epsilon, q_weighted_probabilities
+from drlurban.agents.td3 import exploration_sigma
+
+torch.set_num_threads(1)
+
+LATENT = gym.spaces.Box(-np.inf, np.inf, (64,), np.float32)
+ACTION = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+IMAGE = gym.spaces.Box(0, 255, (64, 64, 3), np.uint8)
+
+
+def random_batch(n=32, n_obs=64, n_act=2, discrete=None, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    action = torch.randint(0, discrete, (n,), generator=g) if discrete else torch.rand(n, n_act, generator=g) * 2 - 1
+    return {
+        "obs": torch.randn(n, n_obs, generator=g), "action": action, "reward": torch.randn(n, generator=g),
+        "next_obs": torch.randn(n, n_obs, generator=g), "terminated": (torch.rand(n, generator=g) < 0.3).float(),
+    }
+
+
+# -- TD3 exploration noise (paper eq. 17) -------------------------------------------------------
+@pytest.mark.parametrize(
+    "t, t_p, expected",
+    [
+        # t=0: lambda_t=1, lambda_d=max(1, 0.2)=1, lambda_p=1+sin(pi/2)=2
+        (0, 0, (1.0, 0.2)),
+        # t=10k, t_p=100: lambda_t=0.9, lambda_d=max(0.9, 0.4)=0.9, lambda_p=1+sin(pi)=1
+        (10_000, 100, (0.5 * 0.81, 0.1 * 0.81)),
+        # t=20k: lambda_p = 1 + sin(3pi/2) = 0: no noise at all
+        (20_000, 0, (0.0, 0.0)),
+        # t=50k, t_p=250: lambda_t=0.5, lambda_d=max(0.5, 0.7)=0.7, lambda_p=1+sin(3pi)=1
+        (50_000, 250, (0.5 * 0.35, 0.1 * 0.35)),
+        # t=150k, t_p=500: lambda_t=0.5, lambda_d=max(-0.5, 1.2)=1.2, lambda_p=1+sin(8pi)=1
+        (150_000, 500, (0.5 * 0.6, 0.1 * 0.6)),
+        # t=25k, t_p=400: lambda_t=0.75, lambda_d=max(0.75, 1.0)=1, lambda_p=1+sin(1.75pi)=1-sqrt(2)/2
+        (25_000, 400, (0.5 * 0.75 * (1 - math.sqrt(0.5)), 0.1 * 0.75 * (1 - math.sqrt(0.5)))),
+    ],
+)
+def test_td3_noise_schedule(t, t_p, expected):
+    np.testing.assert_allclose(exploration_sigma(t, t_p, (0.5, 0.1)), expected, atol=1e-12)
+    agent = TD3(LATENT, ACTION)
+    np.testing.assert_allclose(agent.sigma(t, t_p), expected, atol=1e-12)
+
+
+def test_td3_constant_noise_switch():
+    agent = TD3(LATENT, ACTION, TD3Config(exploration="gaussian", gaussian_sigma=0.3))
+    np.testing.assert_allclose(agent.sigma(20_000, 0), (0.3, 0.3))
+    with pytest.raises(ValueError):
+        TD3(LATENT, ACTION, TD3Config(exploration="ou"))
+
+
+def test_td3_explore_noise_has_the_scheduled_spread():
+    agent = TD3(LATENT, ACTION, seed=3)
+    obs = np.zeros(64, np.float32)
+    mean = agent.act(obs)
+    # small sigma (t=10k, t_p=100: 0.405, 0.081) so that clipping at +-1 hardly matters
+    draws = np.array([agent.explore(obs, 10_000, 100) for _ in range(4000)]) - mean
+    np.testing.assert_allclose(draws.std(axis=0), (0.405, 0.081), rtol=0.06)
+
+
+# -- DDQN --------------------------------------------------------------------------------------
+def table_net(table):
+    """Q(s, .) = table[s] for one-hot states s."""
+    net = torch.nn.Linear(table.shape[0], table.shape[1], bias=False)
+    net.weight.data = torch.as_tensor(table, dtype=torch.float32).T.clone()
+    return net
+
+
+def test_ddqn_target_uses_online_argmax_and_target_value():
+    obs_space = gym.spaces.Box(0, 1, (3,), np.float32)
+    agent = DDQN(obs_space, gym.spaces.Discrete(3))
+    online = np.array([[1.0, 5.0, 2.0], [0.0, 0.0, 9.0], [3.0, 1.0, 2.0]])
+    target = np.array([[7.0, 4.0, 0.0], [1.0, 8.0, 6.0], [0.5, 2.5, 3.5]])
+    agent.q, agent.q_target = table_net(online), table_net(target)
+    s2 = torch.eye(3)[[0, 1, 2, 1]]
+    r = torch.tensor([1.0, -1.0, 0.5, 2.0])
+    d = torch.tensor([0.0, 0.0, 0.0, 1.0])
+    y = agent.td_target(r, s2, d)
+    g = agent.config.gamma
+    # argmax online: s0 -> 1, s1 -> 2, s2 -> 0; valued by the target network (not its own max)
+    expected = [1.0 + g * 4.0, -1.0 + g * 6.0, 0.5 + g * 0.5, 2.0]
+    np.testing.assert_allclose(y.numpy(), expected, rtol=1e-6)
+
+
+def test_q_weighted_probabilities_by_hand():
+    p = q_weighted_probabilities(np.array([1.0, 2.0, 3.0]))
+    w = np.array([1.0, math.exp(0.5), math.e])  # q~ = 0, 0.5, 1
+    np.testing.assert_allclose(p, w / w.sum())
+    # scale-free: the same for Q * 100 + 7
+    np.testing.assert_allclose(q_weighted_probabilities(np.array([107.0, 207.0, 307.0])), w / w.sum())
+    # temperature 0.5 doubles the logits
+    w2 = np.array([1.0, math.e, math.e**2])
+    np.testing.assert_allclose(q_weighted_probabilities(np.array([1.0, 2.0, 3.0]), 0.5), w2 / w2.sum())
+    np.testing.assert_allclose(q_weighted_probabilities(np.array([4.0, 4.0])), [0.5, 0.5])
+
+
+@pytest.mark.parametrize("exploration", ["q_weighted", "uniform"])
+def test_ddqn_random_actions_follow_q(exploration):
+    obs_space = gym.spaces.Box(0, 1, (1,), np.float32)
+    agent = DDQN(obs_space, gym.spaces.Discrete(3), seed=1)
+    agent.config.exploration = exploration
+    agent.q = table_net(np.array([[1.0, 3.0, 2.0]]))
+    counts = np.bincount([agent.explore(np.ones(1, np.float32), 0, 0) for _ in range(6000)], minlength=3)
+    # epsilon(0) = 1: every action is a random one
+    expected = q_weighted_probabilities(np.array([1.0, 3.0, 2.0])) if exploration == "q_weighted" else np.full(3, 1 / 3)
+    np.testing.assert_allclose(counts / counts.sum(), expected, atol=0.02)
+    assert linear_epsilon(50_000, 1.0, 0.05, 100_000) == pytest.approx(0.525)
+    assert agent.epsilon(10**6) == pytest.approx(0.05)
+
+
+# -- SAC ---------------------------------------------------------------------------------------
+def member_forward(ens: EnsembleMLP, i: int, x: torch.Tensor) -> torch.Tensor:
+    """Q_i written out layer by layer, independently of the batched ensemble code."""
+    h = x
+    for k, (w, b) in enumerate(zip(ens.weights, ens.biases)):
+        h = h @ w[i] + b[i, 0]
+        if k < len(ens.weights) - 1:
+            h = torch.relu(h)
+    return h.squeeze(-1)
+
+
+def test_sac_squashed_log_prob_matches_change_of_variables():
+    agent = SAC(LATENT, ACTION)
+    s = torch.randn(64, 64)
+    g = torch.Generator().manual_seed(5)
+    a, logp = agent.policy.sample(s, g)
+    mu, log_std = agent.policy(s)
+    eps = torch.randn(mu.shape, generator=torch.Generator().manual_seed(5))
+    u = mu + log_std.exp() * eps
+    expected = torch.distributions.Normal(mu, log_std.exp()).log_prob(u).sum(-1) - torch.log(1 - torch.tanh(u) ** 2).sum(-1)
+    torch.testing.assert_close(a, torch.tanh(u))
+    torch.testing.assert_close(logp, expected, rtol=1e-4, atol=1e-4)
+
+
+def test_sac_2018_losses_by_hand():
+    agent = SAC(LATENT, ACTION, SACConfig(alpha=0.3), seed=2)
+    # move the target V away from V so that the test tells them apart
+    with torch.no_grad():
+        for p in agent.v_target.parameters():
+            p.add_(0.05)
+    batch = random_batch(16)
+    state = agent.generator.get_state()
+    losses = agent.losses_2018(batch)
+
+    s, a, r, s2, d = (batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated"))
+    with torch.no_grad():
+        g = torch.Generator().manual_seed(0)
+        g.set_state(state)
+        a_new, log_pi = agent.policy.sample(s, g)
+        q_new = torch.minimum(member_forward(agent.q, 0, torch.cat([s, a_new], 1)), member_forward(agent.q, 1, torch.cat([s, a_new], 1)))
+        v_hat = q_new - 0.3 * log_pi
+        q_hat = r + 0.99 * (1 - d) * agent.v_target(s2).squeeze(-1)
+        j_q = sum(0.5 * ((member_forward(agent.q, i, torch.cat([s, a], 1)) - q_hat) ** 2).mean() for i in range(2))
+        j_v = 0.5 * ((agent.v(s).squeeze(-1) - v_hat) ** 2).mean()
+        j_pi = (0.3 * log_pi - q_new).mean()
+    torch.testing.assert_close(losses["loss_q"].detach(), j_q)
+    torch.testing.assert_close(losses["loss_v"].detach(), j_v)
+    torch.testing.assert_close(losses["loss_pi"].detach(), j_pi)
+
+
+@pytest.mark.parametrize("variant", ["2018", "2019"])
+def test_sac_each_loss_reaches_only_its_network(variant):
+    agent = SAC(LATENT, ACTION, SACConfig(variant=variant), seed=4)
+    batch = random_batch(16)
+    state = agent.generator.get_state()
+    losses = agent.losses_2018(batch) if variant == "2018" else agent.losses_2019(batch)
+    losses["total"].backward()
+    agent.generator.set_state(state)
+    again = agent.losses_2018(batch) if variant == "2018" else agent.losses_2019(batch)
+    q_params = list(agent.q.parameters())
+    for got, want in zip(q_params, torch.autograd.grad(again["loss_q"], q_params, retain_graph=True)):
+        torch.testing.assert_close(got.grad, want)
+    pi_params = list(agent.policy.parameters())
+    for got, want in zip(pi_params, torch.autograd.grad(again["loss_pi"], pi_params, retain_graph=True)):
+        torch.testing.assert_close(got.grad, want)
+
+
+def test_ensemble_matches_members():
+    ens = EnsembleMLP(2, (5, 7, 3, 1))
+    x = torch.randn(4, 5)
+    out = ens(x).squeeze(-1)
+    for i in range(2):
+        torch.testing.assert_close(out[i], member_forward(ens, i, x))
+    torch.testing.assert_close(ens(x, members=slice(1, 2))[0].squeeze(-1), out[1])
+
+
+# -- saving and loading -------------------------------------------------------------------------
+@pytest.mark.parametrize("algo", ["ddqn", "td3", "sac", "ddpg"])
+def test_save_load_round_trip(algo, tmp_path):
+    if algo == "ddqn":
+        agent, batch, obs = DDQN(LATENT, gym.spaces.Discrete(9)), random_batch(8, discrete=9), np.random.randn(5, 64)
+    elif algo == "ddpg":
+        img = gym.spaces.Box(0, 255, (16, 16, 3), np.uint8)
+        agent = DDPG(img, ACTION)
+        batch = {**random_batch(8), "obs": torch.randint(0, 256, (8, 16, 16, 3), dtype=torch.uint8),
+                 "next_obs": torch.randint(0, 256, (8, 16, 16, 3), dtype=torch.uint8)}
+        obs = np.random.randint(0, 256, (5, 16, 16, 3), dtype=np.uint8)
+    else:
+        agent = {"td3": TD3, "sac": SAC}[algo](LATENT, ACTION)
+        batch, obs = random_batch(8), np.random.randn(5, 64)
+    for _ in range(3):  # TD3: includes a policy step, so batch-norm statistics moved
+        agent.update(batch)
+    agent.save(tmp_path / "model.pt")
+    loaded = load(tmp_path)
+    assert type(loaded) is type(agent) and loaded.config == agent.config
+    np.testing.assert_array_equal(loaded.act(obs), agent.act(obs))
+    np.testing.assert_array_equal(np.asarray(loaded.act(obs[0])), np.asarray(agent.act(obs[0])))
+
+
+def test_agents_refuse_wrong_spaces():
+    with pytest.raises(ValueError):
+        SAC(LATENT, gym.spaces.Box(-3.0, 3.0, (2,), np.float32))
+    with pytest.raises(ValueError):
+        DDPG(LATENT, ACTION)
+
+
+# -- buffer ------------------------------------------------------------------------------------
+def test_buffer_ring_and_state():
+    buf = ReplayBuffer.for_spaces(gym.spaces.Box(-1, 1, (3,), np.float32), ACTION, capacity=4, seed=0)
+    for i in range(6):
+        buf.add(np.full(3, i), np.full(2, i / 10), float(i), np.full(3, i + 1), i == 5)
+    assert len(buf) == 4 and buf.pos == 2
+    assert sorted(buf.rewards.tolist()) == [2.0, 3.0, 4.0, 5.0]
+    assert buf.obs.dtype == np.float32
+    batch = buf.sample(10)
+    assert batch["obs"].shape == (10, 3) and batch["action"].dtype == torch.float32
+    np.testing.assert_array_equal(batch["next_obs"][:, 0], batch["obs"][:, 0] + 1)
+    other = ReplayBuffer.for_spaces(gym.spaces.Box(-1, 1, (3,), np.float32), ACTION, capacity=4, seed=9)
+    other.load_state_dict(buf.state_dict())
+    torch.testing.assert_close(other.sample(5), buf.sample(5))
+    img = ReplayBuffer.for_spaces(IMAGE, ACTION, capacity=2)
+    assert img.obs.dtype == np.uint8 and img.obs.shape == (2, 64, 64, 3)
+    disc = ReplayBuffer.for_spaces(LATENT, gym.spaces.Discrete(9), capacity=2)
+    assert disc.actions.dtype == np.int64 and disc.actions.shape == (2,)
+
+
+# -- evaluation summary and command line ----------------------------------------------------------
+def test_summarize_checkpoint_rates_and_causes():
+    eps = [{"return": r, "length": 10, "checkpoint": c, "termination": t} for r, c, t in
+           [(1.0, 0, "collision"), (3.0, 2, "collision"), (5.0, 5, "goal"), (7.0, 3, "off_road")]]
+    s = summarize(eps)
+    assert s["return_mean"] == 4.0 and s["return_std"] == pytest.approx(math.sqrt(5.0))
+    assert s["reach"] == {"entrance": 0.75, "first_exit": 0.75, "second_exit": 0.5, "desired_exit": 0.25, "goal": 0.25}
+    assert s["terminations"] == {"collision": 2, "goal": 1, "off_road": 1}
+
+
+def test_cli_parsers():
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    add_train_parser(sub)
+    add_evaluate_parser(sub)
+    args = parser.parse_args(["train", "--algo", "sac", "--scenario", "dense", "--steps", "500", "--seed", "3",
+                              "--set", "variant=2019", "--set", "alpha=0.1"])
+    assert (args.algo, args.scenario, args.steps, args.seed) == ("sac", "dense", 500, 3)
+    assert parse_overrides(args.overrides) == {"variant": 2019, "alpha": 0.1}
+    assert make_config("sac", parse_overrides(args.overrides)) == SACConfig(variant="2019", alpha=0.1)
+    assert make_config("td3", {"delta": [0.3, 0.05], "tau": 1}).delta == (0.3, 0.05)
+    with pytest.raises(ValueError):
+        make_config("ddqn", {"not_a_field": 1})
+    args = parser.parse_args(["evaluate", "runs/x", "--episodes", "7"])
+    assert args.agent == "runs/x" and args.episodes == 7
+    assert env_kwargs_for("ddqn", "empty", None) == {"scenario": "empty", "action_type": "discrete", "observation": "latent"}
+    assert env_kwargs_for("ddpg", "empty", None)["observation"] == "front"
+    assert env_kwargs_for("td3", "dense", "kinematic") == {"scenario": "dense", "action_type": "continuous", "observation": "kinematic"}
