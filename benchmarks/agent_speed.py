@@ -1,12 +1,13 @@
 """Gradient updates per second of our SAC and TD3 against Stable-Baselines3's, same layer
 sizes, batch 256, 64-d observations (the latent state) and 2-d actions, in one process.
 
-    python benchmarks/agent_speed.py [--updates 1000] [--threads 1] [--repeats 3]
+    python benchmarks/agent_speed.py [--updates 100] [--repeats 10] [--threads 1]
 
 Both sides include drawing the mini-batch from their replay buffer. SB3's SAC is the 2019
 algorithm (twin target Q, learned temperature): compare it with ours `variant="2019"`; the
 paper's 2018 version (with a value network) is timed too. SB3's TD3 policy has no batch
-norm; ours has the paper's. The best of `--repeats` timings is reported for each.
+norm; ours has the paper's. The functions are timed in alternation, `--repeats` rounds, and the best
+rate of each is reported (other processes may share the machine).
 """
 
 from __future__ import annotations
@@ -41,14 +42,21 @@ def transitions(n: int, seed: int = 0):
             rng.standard_normal(n).astype(np.float32), rng.standard_normal((n, OBS)).astype(np.float32))
 
 
-def best_rate(fn, updates: int, repeats: int) -> float:
-    fn(max(10, updates // 20))  # warm-up
-    rates = []
+def rates(fns: dict, updates: int, repeats: int) -> tuple[dict, dict]:
+    """Best updates per second of each function, by CPU time of this process and by wall
+    time. The functions are timed in alternation, `repeats` rounds, so that load from other
+    processes hits all of them alike; with one torch thread the CPU-time rate hardly depends
+    on that load."""
+    for fn in fns.values():
+        fn(max(10, updates // 5))  # warm-up
+    cpu, wall = dict.fromkeys(fns, 0.0), dict.fromkeys(fns, 0.0)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(updates)
-        rates.append(updates / (time.perf_counter() - t0))
-    return max(rates)
+        for name, fn in fns.items():
+            c0, w0 = time.process_time(), time.perf_counter()
+            fn(updates)
+            cpu[name] = max(cpu[name], updates / (time.process_time() - c0))
+            wall[name] = max(wall[name], updates / (time.perf_counter() - w0))
+    return cpu, wall
 
 
 def ours(agent_cls, config, n_fill: int):
@@ -86,29 +94,27 @@ def sb3(algo: str, net_arch, n_fill: int):
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--updates", type=int, default=1000)
+    p.add_argument("--updates", type=int, default=100)
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--fill", type=int, default=10_000, help="transitions in the buffers")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     sac_arch, td3_arch = (256, 128, 64, 32), (64, 200, 20)
-    rows = [
-        ("SAC 2019 vs SB3 SAC", ours(SAC, SACConfig(variant="2019"), args.fill), sb3("sac", sac_arch, args.fill)),
-        ("SAC 2018 (paper) vs SB3 SAC", ours(SAC, SACConfig(variant="2018"), args.fill), None),
-        ("TD3 vs SB3 TD3", ours(TD3, TD3Config(), args.fill), sb3("td3", td3_arch, args.fill)),
-    ]
-    print(f"torch {torch.__version__}, {args.threads} thread(s), batch {BATCH}, {args.updates} updates x {args.repeats}")
-    sb3_sac = None
-    for name, mine, theirs in rows:
-        r_ours = best_rate(mine, args.updates, args.repeats)
-        if theirs is not None:
-            r_sb3 = best_rate(theirs, args.updates, args.repeats)
-            if "SAC" in name:
-                sb3_sac = r_sb3
-        else:
-            r_sb3 = sb3_sac
-        print(f"{name:30s} ours {r_ours:8.1f} upd/s   SB3 {r_sb3:8.1f} upd/s   ratio {r_ours / r_sb3:5.2f}x")
+    fns = {
+        "sac2019": ours(SAC, SACConfig(variant="2019"), args.fill),
+        "sac2018": ours(SAC, SACConfig(variant="2018"), args.fill),
+        "sb3_sac": sb3("sac", sac_arch, args.fill),
+        "td3": ours(TD3, TD3Config(), args.fill),
+        "sb3_td3": sb3("td3", td3_arch, args.fill),
+    }
+    cpu, wall = rates(fns, args.updates, args.repeats)
+    print(f"torch {torch.__version__}, {args.threads} thread(s), batch {BATCH}, best of {args.repeats} x {args.updates} updates")
+    for name, mine, theirs in [("SAC 2019 vs SB3 SAC", "sac2019", "sb3_sac"),
+                               ("SAC 2018 (paper) vs SB3 SAC", "sac2018", "sb3_sac"),
+                               ("TD3 vs SB3 TD3", "td3", "sb3_td3")]:
+        print(f"{name:28s} CPU time: ours {cpu[mine]:7.1f} upd/s  SB3 {cpu[theirs]:7.1f} upd/s  ratio {cpu[mine] / cpu[theirs]:5.2f}x"
+              f"   | wall: ratio {wall[mine] / wall[theirs]:5.2f}x")
 
 
 if __name__ == "__main__":

@@ -52,8 +52,8 @@ def test_ddqn_reaches_the_target(tmp_path):
 
 
 def test_ddpg_reads_the_image(tmp_path):
-    # Lillicrap's settings but a quicker target network and a bigger batch for the tiny budget
-    cfg = {"batch_size": 32, "tau": 0.01}
-    run = train("ddpg", BrightnessImage, steps=700, seed=0, run_dir=tmp_path, config=cfg, eval_every=700, eval_steps=20, progress=False)
-    agent = load(run)
-    assert eval_return(agent, BrightnessImage, 100) > -0.15  # ignoring the image: -0.5 at best
+    # Lillicrap's settings except: a batch of 32, 100 uniformly random first actions, and no L2
+    # decay on the critic (1e-2 drowns the action signal of rewards in [-2, 0] within the budget)
+    cfg = {"batch_size": 32, "learning_starts": 100, "critic_weight_decay": 0.0}
+    run = train("ddpg", BrightnessImage, steps=600, seed=0, run_dir=tmp_path, config=cfg, eval_every=600, eval_steps=20, progress=False)
+    assert eval_return(load(run), BrightnessImage, 100) > -0.15  # ignoring the image: -0.5 at best
