@@ -63,6 +63,7 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     mode.add_argument("--overwrite", action="store_true", help="delete an existing --run-dir first")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     p.set_defaults(func=run_train)
     return p
 
@@ -70,6 +71,10 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
 def run_train(args: argparse.Namespace) -> Path:
     from drlurban.agents.loop import train
 
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     run_dir = args.run_dir or f"runs/{args.algo}-{args.scenario}-s{args.seed}"
     overrides = parse_overrides(args.overrides)
     run = train(

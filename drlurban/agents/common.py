@@ -130,7 +130,8 @@ class Agent:
     # -- acting -------------------------------------------------------------------------------
     def obs_tensor(self, obs) -> tuple[torch.Tensor, bool]:
         """A batch tensor from one observation or a batch of them; the flag says it was one."""
-        x = torch.as_tensor(np.asarray(obs, dtype=self.observation_space.dtype), device=self.device)
+        dtype = np.uint8 if self.observation_space.dtype == np.uint8 else np.float32  # as the buffer stores them
+        x = torch.as_tensor(np.asarray(obs, dtype=dtype), device=self.device)
         single = x.dim() == len(self.observation_space.shape)
         return (x.unsqueeze(0) if single else x), single
 
