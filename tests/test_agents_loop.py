@@ -3,14 +3,16 @@ run directories are not overwritten by accident, `evaluate` reports checkpoints.
 
 import csv
 import json
+import pickle
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
 from agent_envs import BrightnessImage, Reach1D
 from drlurban.agents import evaluate, load, train
-from drlurban.agents.loop import CHECKPOINT_NAMES
+from drlurban.agents.loop import CHECKPOINT_NAMES, UnitActions
 
 torch.set_num_threads(1)
 
@@ -115,3 +117,17 @@ def test_progress_log_and_evaluate(tmp_path):
     again = evaluate(run / "model.pt", Reach1D, episodes=6, seed=1)
     assert [e["return"] for e in again["per_episode"]] == [e["return"] for e in results["per_episode"]]
     assert np.isfinite(results["return_mean"])
+
+
+def test_env_by_id_with_rescaled_actions(tmp_path):
+    # Pendulum's torque box is [-2, 2]: the loop rescales it to the agents' [-1, 1]
+    run = train("td3", "Pendulum-v1", steps=60, seed=0, run_dir=tmp_path / "p", env_kwargs={"g": 9.81},
+                config=TINY["td3"] | {"delta": (0.5,)}, eval_every=60, eval_steps=200, progress=False)
+    settings = json.loads((run / "config.json").read_text())
+    assert settings["env"] == "Pendulum-v1" and settings["env_kwargs"] == {"g": 9.81}
+    results = evaluate(run, episodes=1)  # the env is rebuilt from config.json
+    assert results["episodes"] == 1 and results["length_mean"] == 200 and results["reach"] is None
+    env = UnitActions(gym.make("Pendulum-v1"))
+    np.testing.assert_allclose([env.action(np.array([a], np.float32))[0] for a in (-1.0, 0.0, 0.5, 1.0)], [-2.0, 0.0, 1.0, 2.0])
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    pickle.dumps(env)

@@ -93,7 +93,7 @@ def adam(param_groups: list[dict], lr: float = 1e-3) -> torch.optim.Adam:
 
 def check_unit_box(action_space) -> None:
     """The continuous agents act in [-1, 1]^n (tanh outputs); the training loop rescales other
-    bounded boxes with gymnasium's RescaleAction."""
+    bounded boxes (`loop.UnitActions`)."""
     low, high = np.asarray(action_space.low), np.asarray(action_space.high)
     if not (np.all(low == -1.0) and np.all(high == 1.0)):
         raise ValueError(f"expected an action space of [-1, 1]^n, got low={low} high={high}")

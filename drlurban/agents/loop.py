@@ -2,7 +2,7 @@
 
 `train()` works with any gymnasium env whose observation is a Box (a vector, or an HWC uint8
 image for DDPG) and whose action space suits the agent (Discrete for DDQN, a bounded Box for
-the others; boxes other than [-1, 1]^n are rescaled with gymnasium's RescaleAction). Each env
+the others; boxes other than [-1, 1]^n are rescaled by `UnitActions`). Each env
 step it acts (uniformly random for the first `learning_starts` steps, then the agent's
 exploration), stores the transition and makes one gradient step on a mini-batch. Every
 `eval_every` steps it evaluates the deterministic policy on a separate env for at least
@@ -84,10 +84,27 @@ def env_factory(env: EnvSpec, env_kwargs: dict | None = None) -> Callable[[], gy
     return make
 
 
+class UnitActions(gym.ActionWrapper):
+    """Actions in [-1, 1]^n mapped linearly onto a bounded Box (picklable, unlike
+    gymnasium's RescaleAction, so that checkpoints can hold the env)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        space = env.action_space
+        self.low, self.high = space.low.astype(np.float64), space.high.astype(np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, space.shape, np.float32)
+
+    def action(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        return (self.low + 0.5 * (a + 1.0) * (self.high - self.low)).astype(self.env.action_space.dtype)
+
+
 def _prepare(env: gym.Env) -> gym.Env:
     space = env.action_space
     if isinstance(space, gym.spaces.Box) and not (np.all(space.low == -1.0) and np.all(space.high == 1.0)):
-        env = gym.wrappers.RescaleAction(env, -1.0, 1.0)
+        if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+            raise ValueError(f"continuous agents need a bounded action space, got {space}")
+        env = UnitActions(env)
     return env
 
 
