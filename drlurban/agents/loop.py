@@ -367,14 +367,17 @@ def train(
         except Exception as err:  # e.g. an env holding a window or a simulator connection
             warnings.warn(f"could not pickle the training env ({err}); a resume will start a new episode", stacklevel=2)
             env_bytes = None
+        buffer_meta = buffer.state_dict(include_data=False)
         if save_buffer:
             _save_buffer(buffer, run_dir / "buffer.npz")
+        else:
+            buffer_meta["size"] = 0  # nothing to restore
         _atomic_save({
             "algo": algo, "config": dataclasses.asdict(cfg), "seed": seed,
             "step": t, "episodes": episodes, "episode_step": t_p, "episode_return": ep_return, "obs": obs,
             "train_returns": list(train_returns), "loss_sums": dict(loss_sums), "loss_counts": dict(loss_counts),
             "wall_time": wall_offset + time.perf_counter() - start,
-            "agent": agent.state_dict(), "buffer": buffer.state_dict(include_data=False) | ({"size": buffer.size} if save_buffer else {"size": 0}),
+            "agent": agent.state_dict(), "buffer": buffer_meta,
             "rng": {"loop": rng.bit_generator.state, "torch": torch.get_rng_state(),
                     "numpy": np.random.get_state(), "python": random.getstate()},
             "env": env_bytes,
