@@ -3,6 +3,8 @@ sizes, batch 256, 64-d observations (the latent state) and 2-d actions, in one p
 
     python benchmarks/agent_speed.py [--updates 100] [--repeats 10] [--threads 1]
 
+(from the repository root, with drlurban installed or PYTHONPATH=.)
+
 Both sides include drawing the mini-batch from their replay buffer. SB3's SAC is the 2019
 algorithm (twin target Q, learned temperature): compare it with ours `variant="2019"`; the
 paper's 2018 version (with a value network) is timed too. SB3's TD3 policy has no batch
