@@ -36,7 +36,8 @@ from gymnasium import spaces
 
 from drlurban import scene
 from drlurban.fastsim import FAST
-from drlurban.observations import OBSERVATIONS, make_observation
+from drlurban.observations import accepted as accepted_observations
+from drlurban.observations import make_observation
 from drlurban.reward import OFF_ROUTE_SHAPES, default_reward_config, reward_terms
 from drlurban.roadmap import RoadMap
 from drlurban.route import CHECKPOINTS, Route
@@ -51,7 +52,7 @@ DISCRETE_ACTIONS = tuple((a, s) for a in (-3.0, 0.0, 3.0) for s in (-0.2, 0.0, 0
 #: 50 m of the centre (measured in tests/test_env.py::test_dense_traffic_density).
 SCENARIOS = {
     "empty": scene.TrafficConfig(),
-    "dense": scene.TrafficConfig(initial_vehicles=16, spawn_rate=0.25),
+    "dense": scene.TrafficConfig(initial_vehicles=18, spawn_rate=0.2),
 }
 TERMINATIONS = ("collision", "off_road", "off_route", "goal", "time_limit")
 NEAR_RADIUS = 50.0  # [m], for "vehicles_near"
@@ -144,7 +145,7 @@ class RoundaboutTask(gym.Env):
         c = self.config
         _check_choice("scenario", c["scenario"], SCENARIOS)
         _check_choice("action_type", c["action_type"], ACTION_TYPES)
-        _check_choice("observation", c["observation"], OBSERVATIONS)
+        _check_choice("observation", c["observation"], accepted_observations())
         _check_choice("off_route_shape", c["reward"]["off_route_shape"], OFF_ROUTE_SHAPES)
         if not isinstance(c["frame_skip"], (int, np.integer)) or c["frame_skip"] < 1:
             raise ValueError(f"frame_skip must be a positive integer, got {c['frame_skip']!r}")
