@@ -12,7 +12,7 @@ from highway_env.road.road import Road, RoadNetwork
 
 from drlurban import simcheck
 from drlurban.env import RoundaboutTask
-from drlurban.fastsim import FAST, FastEgoVehicle, FastIDMVehicle, FastRoad
+from drlurban.fastsim import FAST, FastEgoVehicle, FastTrafficVehicle, FastRoad
 from drlurban.fastsim.lanes import LaneTable, LaneView
 from drlurban.fastsim.vehicles import clip
 from drlurban.scene import STOCK, Simulation, build_network
@@ -117,7 +117,7 @@ def test_lockstep_covers_crashes_and_lane_changes():
 
 
 def test_fallback_without_the_fast_network_is_stock():
-    mixed = Simulation("mixed", RoadNetwork, FastRoad, FastEgoVehicle, FastIDMVehicle)
+    mixed = Simulation("mixed", RoadNetwork, FastRoad, FastEgoVehicle, FastTrafficVehicle)
     result = simcheck.compare(STOCK, mixed, seed=7, vehicles=10, ticks=40)
     assert result.identical, result.first_mismatch
 
@@ -190,7 +190,7 @@ def test_pairs_left_out_are_those_highway_env_ignores():
     rng = np.random.default_rng(8)
     skipped = 0
     for _ in range(3000):
-        a, b = (FastIDMVehicle(road, rng.uniform(-1, 1, 2) * s, rng.uniform(-4, 4), rng.uniform(0, 10))
+        a, b = (FastTrafficVehicle(road, rng.uniform(-1, 1, 2) * s, rng.uniform(-4, 4), rng.uniform(0, 10))
                 for s in (0.0, 7.0))
         intersecting, will_intersect, _ = a._is_colliding(b, 0.1)
         if clearly_apart(a, b, 0.1):

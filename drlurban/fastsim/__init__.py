@@ -17,9 +17,9 @@ nothing in highway-env's own classes or environments.
 """
 
 from drlurban.fastsim.road import FastRoad, FastRoadNetwork
-from drlurban.fastsim.vehicles import FastEgoVehicle, FastIDMVehicle
+from drlurban.fastsim.vehicles import FastEgoVehicle, FastTrafficVehicle
 from drlurban.scene import Simulation
 
-FAST = Simulation("fast", FastRoadNetwork, FastRoad, FastEgoVehicle, FastIDMVehicle)
+FAST = Simulation("fast", FastRoadNetwork, FastRoad, FastEgoVehicle, FastTrafficVehicle)
 
-__all__ = ["FAST", "FastEgoVehicle", "FastIDMVehicle", "FastRoad", "FastRoadNetwork"]
+__all__ = ["FAST", "FastEgoVehicle", "FastTrafficVehicle", "FastRoad", "FastRoadNetwork"]

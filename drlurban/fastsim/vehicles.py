@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 from highway_env import utils
-from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from drlurban.fastsim.road import FastRoad
-from drlurban.scene import EgoVehicle
+from drlurban.scene import EgoVehicle, TrafficVehicle
 
 
 def clip(x, low, high):
@@ -107,11 +106,15 @@ def _velocity_and_direction(vehicle) -> tuple[float, float, np.ndarray]:
 
 
 class FastEgoVehicle(EgoVehicle, FastVehicle):
-    """drlurban's ego on the fast kinematics (its own `step` runs first, as in `EgoVehicle`)."""
+    """drlurban's ego on the fast kinematics (`BrakeToStop.step` runs first, as in `EgoVehicle`)."""
 
 
-class FastIDMVehicle(IDMVehicle, FastVehicle):
-    """highway-env's IDM/MOBIL vehicle on the fast road."""
+class FastTrafficVehicle(TrafficVehicle, FastVehicle):
+    """drlurban's traffic (highway-env's IDM/MOBIL vehicle, braking to a stop) on the fast road.
+
+    `step` runs `BrakeToStop.step`, then `IDMVehicle.step`, then the fast kinematics: the
+    same sequence as `TrafficVehicle`.
+    """
 
     def act(self, action=None):
         road = self.road
