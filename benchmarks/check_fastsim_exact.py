@@ -102,7 +102,10 @@ def main() -> int:
     parser.add_argument("--first-seed", type=int, default=0)
     args = parser.parse_args()
     print(f"{args.episodes} episodes per scene and action style, at most {args.max_steps} decisions each")
-    header = f"{'scene':>13} {'actions':>10} | {'episodes':>8} {'decisions':>9} {'ticks':>6} {'vehicles':>8} | {'terminations':<42} | identical"
+    header = (
+        f"{'scene':>13} {'actions':>10} | {'episodes':>8} {'decisions':>9} {'ticks':>6} "
+        f"{'vehicles':>8} | {'terminations':<42} | identical"
+    )
     print(header)
     print("-" * len(header))
     failures = 0

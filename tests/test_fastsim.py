@@ -58,8 +58,9 @@ def test_closest_lane_is_stock_argmin(network):
     positions = _probe_positions(network, rng, 400)
     table = LaneTable(network.graph)
     view = LaneView(table, positions)
-    lane_headings = [table.lanes[k].heading_at(0.0) for k in rng.integers(len(table.lanes), size=len(positions))]
-    headings = np.where(rng.uniform(size=len(positions)) < 0.5, lane_headings, rng.uniform(-4, 4, len(positions)))
+    n = len(positions)
+    lane_headings = [table.lanes[k].heading_at(0.0) for k in rng.integers(len(table.lanes), size=n)]
+    headings = np.where(rng.uniform(size=n) < 0.5, lane_headings, rng.uniform(-4, 4, n))
     cols = view.closest_lanes(list(range(len(positions))), headings.tolist())
     for position, heading, col in zip(positions, headings, cols):
         assert table.indexes[col] == network.get_closest_lane_index(position, heading)
@@ -133,7 +134,10 @@ def _env_trace(fast: bool, seed: int, action_type: str, steps: int) -> list:
         else:
             action = int(rng.choice([1, 3, 4, 5, 7]))
         obs, reward, terminated, truncated, info = env.step(action)
-        states = [(v.position.tobytes(), v.heading, v.speed, v.lane_index, v.crashed) for v in env.road.vehicles]
+        states = [
+            (v.position.tobytes(), v.heading, v.speed, v.lane_index, v.crashed)
+            for v in env.road.vehicles
+        ]
         trace.append((obs.tobytes(), reward, terminated, truncated, info, states))
         if terminated or truncated:
             break

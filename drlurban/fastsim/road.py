@@ -136,15 +136,6 @@ class FastRoad(Road):
                 return longitudinal[other_row][col] - longitudinal[row][col]
         return lane.local_coordinates(other.position)[0] - lane.local_coordinates(obj.position)[0]
 
-    def local_coordinates(self, lane, obj) -> tuple[float, float]:
-        """`lane.local_coordinates(obj.position)`."""
-        view, row = self.view_of(obj)
-        if view is not None:
-            col = view.table.column_of.get(id(lane))
-            if col is not None:
-                return view.lanes.coordinates(row, col)
-        return lane.local_coordinates(obj.position)
-
     # ---- highway-env's Road interface -------------------------------------------------------
 
     def act(self) -> None:

@@ -32,12 +32,6 @@ def _longitudinal(road, lane, obj) -> float:
     return lane.local_coordinates(obj.position)[0]
 
 
-def _local_coordinates(road, lane, obj) -> tuple[float, float]:
-    if isinstance(road, FastRoad):
-        return road.local_coordinates(lane, obj)
-    return lane.local_coordinates(obj.position)
-
-
 class FastVehicle(Vehicle):
     """Kinematic bicycle step and lane distance of highway-env's `Vehicle`.
 
