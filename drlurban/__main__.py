@@ -10,11 +10,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m drlurban", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     from drlurban import demo, vae_cli
+    from drlurban.agents import cli as agents_cli
 
     demo.add_parser(commands)
+    agents_cli.add_train_parser(commands)
+    agents_cli.add_evaluate_parser(commands)
     vae_cli.add_parsers(commands)
     args = parser.parse_args(argv)
-    return int(args.run(args) or 0)
+    args.func(args)
+    return 0
 
 
 if __name__ == "__main__":

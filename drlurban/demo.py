@@ -22,7 +22,7 @@ def add_parser(commands) -> None:
     p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
     p.add_argument("--fps", type=int, default=10)
-    p.set_defaults(run=run)
+    p.set_defaults(func=run)
 
 
 def run_episode(scenario: str = "dense", seed: int = 0):

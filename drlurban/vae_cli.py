@@ -16,7 +16,7 @@ def add_parsers(commands) -> None:
     p.add_argument("--scenarios", default="dense,empty", help="comma-separated, used in turn (default dense,empty)")
     p.add_argument("--noise", type=float, default=0.3, help="std of the driver's action noise (default 0.3)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
-    p.set_defaults(run=_collect)
+    p.set_defaults(func=_collect)
 
     p = commands.add_parser("train-vae", help="pretrain the VAE on a bird-view dataset")
     p.add_argument("--data", type=Path, required=True, help="dataset folder (from collect-birdview)")
@@ -28,7 +28,7 @@ def add_parsers(commands) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    p.set_defaults(run=_train)
+    p.set_defaults(func=_train)
 
 
 def _command() -> str:
