@@ -1,0 +1,92 @@
+"""The success-rate table (the paper's Table I) from evaluation episodes, with 95 % intervals.
+
+Within one run (one seed) the share of its evaluation episodes reaching a checkpoint gets a
+Wilson score interval. Across the seeds of an algorithm, the table reports the mean of the
+per-seed shares with a percentile bootstrap interval over seeds (10 000 resamples, seeded);
+with a single seed, that seed's Wilson interval.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from drlurban.paper import PAPER_TABLE
+from drlurban.route import CHECKPOINTS
+
+Z95 = 1.959963984540054
+BOOTSTRAP_RESAMPLES = 10_000
+
+
+def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    denominator = 1 + z**2 / n
+    centre = (p + z**2 / (2 * n)) / denominator
+    half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denominator
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def bootstrap_mean(values, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap 95 % interval of the mean of `values`."""
+    values = np.asarray(values, dtype=float)
+    rng = np.random.default_rng(seed)
+    means = rng.choice(values, size=(resamples, len(values)), replace=True).mean(axis=1)
+    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+
+
+def load_runs(results: Path) -> list[dict]:
+    """One entry per finished job: its summary and its per-episode checkpoints."""
+    runs = []
+    for summary_path in sorted(Path(results).glob("*/summary.json")):
+        summary = json.loads(summary_path.read_text())
+        episodes = pd.read_csv(summary_path.parent / "episodes.csv")
+        runs.append({"summary": summary, "checkpoints": episodes["checkpoint"].to_numpy(dtype=int)})
+    return runs
+
+
+def success_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
+    """Rows: checkpoints; per algorithm: mean share, interval bounds, seeds, episodes."""
+    rows = []
+    by_algo: dict[str, list[np.ndarray]] = {}
+    for run in runs:
+        job = run["summary"]["job"]
+        if job["scenario"] == scenario:
+            by_algo.setdefault(job["algo"], []).append(run["checkpoints"])
+    for algo, seeds in sorted(by_algo.items()):
+        for k, name in enumerate(CHECKPOINTS, start=1):
+            shares = [float(np.mean(c >= k)) for c in seeds]
+            if len(seeds) == 1:
+                lo, hi = wilson(int(np.sum(seeds[0] >= k)), len(seeds[0]))
+            else:
+                lo, hi = bootstrap_mean(shares)
+            rows.append({
+                "algo": algo.upper(), "checkpoint": name, "share": float(np.mean(shares)),
+                "low": lo, "high": hi, "seeds": len(seeds), "episodes": int(sum(len(c) for c in seeds)),
+                "paper": PAPER_TABLE.get(algo.upper(), {}).get(name, np.nan) / 100.0,
+            })
+    return pd.DataFrame(rows)
+
+
+def format_table(table: pd.DataFrame) -> str:
+    """Markdown: one row per checkpoint, per algorithm "ours [95 % interval] | paper"."""
+    if table.empty:
+        return "(no finished runs)"
+    algos = list(dict.fromkeys(table["algo"]))
+    header = "| checkpoint | " + " | ".join(f"{a} ours [95% CI] | {a} paper" for a in algos) + " |"
+    lines = [header, "|" + "---|" * (1 + 2 * len(algos))]
+    for name in CHECKPOINTS:
+        cells = []
+        for algo in algos:
+            row = table[(table.algo == algo) & (table.checkpoint == name)].iloc[0]
+            cells.append(f"{row.share:.0%} [{row.low:.0%}, {row.high:.0%}]")
+            cells.append("n/a" if np.isnan(row.paper) else f"{row.paper:.0%}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    seeds = ", ".join(f"{a}: {int(table[table.algo == a].seeds.iloc[0])} seed(s)" for a in algos)
+    lines.append(f"\nSeeds: {seeds}; 50 evaluation episodes per seed unless stated.")
+    return "\n".join(lines)

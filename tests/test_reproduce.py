@@ -1,0 +1,73 @@
+"""The reproduction's runner and its success table."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from drlurban.reproduce import Job, LocalRunner, plan, run_job
+from drlurban.results_table import bootstrap_mean, format_table, load_runs, success_table, wilson
+
+
+def test_wilson_interval_against_known_values():
+    lo, hi = wilson(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
+    assert wilson(0, 50)[0] == pytest.approx(0.0, abs=1e-12) and wilson(0, 50)[1] == pytest.approx(0.0714, abs=1e-4)
+    assert wilson(50, 50)[1] == 1.0
+
+
+def test_bootstrap_over_seeds_brackets_the_mean_and_is_repeatable():
+    values = [0.5, 0.6, 0.7]
+    lo, hi = bootstrap_mean(values)
+    assert lo <= np.mean(values) <= hi and (lo, hi) == bootstrap_mean(values)
+    assert bootstrap_mean([0.4, 0.4]) == (0.4, 0.4)
+
+
+def fake_run(tmp_path, algo, seed, checkpoints, scenario="dense"):
+    folder = tmp_path / f"{algo}-{scenario}-s{seed}"
+    folder.mkdir()
+    pd.DataFrame({"checkpoint": checkpoints}).to_csv(folder / "episodes.csv", index=False)
+    (folder / "summary.json").write_text(json.dumps({"job": {"algo": algo, "scenario": scenario, "seed": seed}}))
+
+
+def test_success_table_counts_each_checkpoint_and_sits_beside_the_paper(tmp_path):
+    fake_run(tmp_path, "sac", 0, [5] * 6 + [2] * 4)  # 60 % reach the goal
+    fake_run(tmp_path, "sac", 1, [5] * 4 + [1] * 6)  # 40 %
+    fake_run(tmp_path, "td3", 0, [1] * 10)
+    fake_run(tmp_path, "td3", 1, [0] * 10, scenario="empty")
+    table = success_table(load_runs(tmp_path))
+    sac = table[table.algo == "SAC"].set_index("checkpoint")
+    assert sac.loc["entrance", "share"] == 1.0
+    assert sac.loc["second_exit", "share"] == pytest.approx(0.5)  # (0.6 + 0.4) / 2
+    assert sac.loc["goal", "share"] == pytest.approx(0.5) and sac.loc["goal", "paper"] == 0.58
+    assert sac.loc["goal", "seeds"] == 2 and sac.loc["goal", "episodes"] == 20
+    td3 = table[table.algo == "TD3"].set_index("checkpoint")
+    assert td3.loc["entrance", "share"] == 1.0 and td3.loc["first_exit", "share"] == 0.0
+    assert td3.loc["first_exit", "high"] == pytest.approx(wilson(0, 10)[1])  # one seed: Wilson
+    text = format_table(table)
+    assert "| goal | 50% [" in text and "58%" in text
+
+
+def test_plan_covers_the_paper_experiments():
+    names = [job.name for job in plan(seeds=3)]
+    assert {"sac-dense-s2", "td3-dense-s0", "ddqn-dense-s1", "sac-empty-s0", "ddpg-empty-s0"} <= set(names)
+    assert all(job.steps == 200_000 for job in plan())
+    assert plan(quick=True)[0].steps < 10_000
+
+
+def test_run_job_publishes_complete_results_and_skips_finished_ones(tmp_path):
+    job = Job("sac", "empty", 0, steps=300, observation="kinematic", eval_every=150, eval_steps=60, episodes=2,
+              overrides={"learning_starts": 100, "batch_size": 32})
+    results, work = tmp_path / "results", tmp_path / "work"
+    summary = run_job(job, results, work)
+    folder = results / job.name
+    assert sorted(p.name for p in folder.iterdir()) == ["config.json", "episodes.csv", "model.pt", "progress.csv", "summary.json"]
+    assert summary["evaluation_seed"] == 10_000 and summary["job"]["steps"] == 300
+    assert len(pd.read_csv(folder / "episodes.csv")) == 2
+    assert not list(results.glob(".*partial"))
+    stamp = (folder / "summary.json").stat().st_mtime_ns
+    assert run_job(job, results, work) == summary  # finished: not run again
+    assert (folder / "summary.json").stat().st_mtime_ns == stamp
+    outcomes = LocalRunner(workers=1).run([job], results, work)
+    assert outcomes[job.name] == summary
