@@ -21,7 +21,9 @@ Info at every step: "checkpoint" (0 none ... 5 goal: how many of `CHECKPOINTS` w
 reached so far), "checkpoint_name", "checkpoint_steps" (the decision at which each was first
 reached), "reward_terms" (r_v, r_alpha, r_c, r_o, c summed over the decision's ticks),
 "termination" (None while the episode runs, then "collision", "off_road", "off_route",
-"goal" or "time_limit"), "speed", "progress", "route_distance", "vehicles_near" (other
+"goal" or "time_limit"), "collision" (None, or after a collision the other car's
+position and heading in the ego's frame and the `kind` of the crash, see
+`classify_collision`), "speed", "progress", "route_distance", "vehicles_near" (other
 vehicles within 50 m of the centre).
 """
 
@@ -94,6 +96,20 @@ def merge_config(base: dict, overrides: dict | None, where: str = "config") -> d
 def _check_choice(name: str, value, accepted) -> None:
     if value not in accepted:
         raise ValueError(f"unknown {name} {value!r}; accepted: {sorted(accepted)}")
+
+
+def classify_collision(relative_position, relative_heading: float) -> str:
+    """The kind of a crash from the other car's pose in the ego's frame (x forward, y right).
+
+    "rear_end": the ego ran into a car ahead going its way (ahead, within 45 degrees of
+    its heading, closer across than a car's width plus a metre); "hit_from_behind": a car
+    going its way ran into the ego; "side": any other angle.
+    """
+    x, y = relative_position
+    aligned = abs(relative_heading) < np.pi / 4
+    if aligned and abs(y) < 3.0:
+        return "rear_end" if x > 0 else "hit_from_behind"
+    return "side"
 
 
 class RoundaboutTask(gym.Env):
@@ -256,8 +272,22 @@ class RoundaboutTask(gym.Env):
             return "off_route"
         return None
 
+    def _collision(self) -> dict | None:
+        if self.termination != "collision":
+            return None
+        others = [v for v in self.road.vehicles if v is not self.ego and v.crashed]
+        if not others:
+            return {"kind": "unknown", "relative_position": None, "relative_heading": None}
+        other = min(others, key=lambda v: np.hypot(*(v.position - self.ego.position)))
+        c, s = np.cos(self.ego.heading), np.sin(self.ego.heading)
+        offset = other.position - self.ego.position
+        relative = (float(c * offset[0] + s * offset[1]), float(-s * offset[0] + c * offset[1]))
+        heading = float((other.heading - self.ego.heading + np.pi) % (2 * np.pi) - np.pi)
+        return {"kind": classify_collision(relative, heading), "relative_position": relative, "relative_heading": heading}
+
     def _info(self, terms: dict) -> dict:
         return {
+            "collision": self._collision(),
             "checkpoint": self.checkpoint,
             "checkpoint_name": CHECKPOINTS[self.checkpoint - 1] if self.checkpoint else "none",
             "checkpoint_steps": dict(self.checkpoint_steps),

@@ -271,3 +271,23 @@ def test_render_gives_an_rgb_picture():
     image = env.render()
     assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
     assert (image == (230, 40, 40)).all(axis=2).any()  # the ego is drawn
+
+
+def test_collisions_are_classified_by_the_other_cars_pose():
+    from drlurban.env import classify_collision
+
+    assert classify_collision((4.5, 0.3), 0.1) == "rear_end"
+    assert classify_collision((-4.5, -0.5), -0.2) == "hit_from_behind"
+    assert classify_collision((1.0, 2.5), 1.4) == "side"
+    env = RoundaboutTask(scenario="empty", config={"initial_speed": 5.0})
+    env.reset(seed=0)
+    blocker = env.sim.other.make_on_lane(env.road, ("ser", "ses", 0), longitudinal=118.0, speed=0.0)
+    blocker.target_speed = 0.0
+    env.road.vehicles.append(blocker)
+    info = {}
+    for _ in range(10):
+        _, _, terminated, _, info = env.step(np.array([1.0, 0.0]))
+        if terminated:
+            break
+    assert info["termination"] == "collision" and info["collision"]["kind"] == "rear_end"
+    assert info["collision"]["relative_position"][0] > 0

@@ -121,7 +121,7 @@ def run_episodes(agent, env: gym.Env, seed: int, *, episodes: int | None = None,
                  deterministic: bool = True, stream: int = EVAL_STREAM) -> list[dict]:
     """Runs whole episodes with `agent.act` until `episodes` are done or at least `min_steps`
     steps were taken. One dict an episode: seed, return, length, checkpoint,
-    checkpoint_name, termination (the last two from the final info when present)."""
+    checkpoint_name, termination, collision_kind (from the final info when present)."""
     if (episodes is None) == (min_steps is None):
         raise ValueError("give exactly one of episodes or min_steps")
     out, total = [], 0
@@ -139,12 +139,14 @@ def run_episodes(agent, env: gym.Env, seed: int, *, episodes: int | None = None,
             "seed": s, "return": ret, "length": length,
             "checkpoint": info.get("checkpoint"), "checkpoint_name": info.get("checkpoint_name"),
             "termination": info.get("termination", "terminated" if terminated else "truncated"),
+            "collision_kind": (info.get("collision") or {}).get("kind", ""),
         })
     return out
 
 
 def summarize(episodes: list[dict]) -> dict:
-    """Mean and std of the returns, the share reaching each checkpoint, termination counts."""
+    """Mean and std of the returns, the share reaching each checkpoint, termination counts
+    and, for collisions, their kinds (rear_end, hit_from_behind, side)."""
     returns = np.array([e["return"] for e in episodes], dtype=np.float64)
     summary: dict[str, Any] = {
         "episodes": len(episodes),
@@ -161,6 +163,11 @@ def summarize(episodes: list[dict]) -> dict:
     for e in episodes:
         causes[str(e["termination"])] = causes.get(str(e["termination"]), 0) + 1
     summary["terminations"] = causes
+    kinds: dict[str, int] = {}
+    for e in episodes:
+        if e.get("collision_kind"):
+            kinds[e["collision_kind"]] = kinds.get(e["collision_kind"], 0) + 1
+    summary["collision_kinds"] = kinds
     return summary
 
 
