@@ -23,7 +23,7 @@ import shutil
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 EVALUATION_SEED_OFFSET = 10_000
@@ -136,6 +136,7 @@ def add_parsers(commands) -> None:
     p = commands.add_parser("reproduce", help="train and evaluate the paper's agents, then print the table")
     p.add_argument("--quick", action="store_true", help="tiny budgets: the whole pipeline in minutes")
     p.add_argument("--seeds", type=int, default=3, help="seeds per algorithm on dense traffic (default 3)")
+    p.add_argument("--steps", type=int, default=None, help="decisions per run instead of the plan's (200k; 2k with --quick)")
     p.add_argument("--only", default=None, help="comma-separated job names or algorithms to run (default: all)")
     p.add_argument("--backend", default="local", help=f"runner (default local; accepted: {sorted(RUNNERS)})")
     p.add_argument("--workers", type=int, default=2, help="local processes (default 2)")
@@ -153,6 +154,10 @@ def _reproduce(args) -> int:
     if args.backend not in RUNNERS:
         raise SystemExit(f"unknown backend {args.backend!r}; accepted: {sorted(RUNNERS)}")
     jobs = plan(quick=args.quick, seeds=args.seeds)
+    if args.steps is not None:
+        if args.steps < 1:
+            raise SystemExit(f"--steps must be a positive number of decisions, got {args.steps}")
+        jobs = [replace(job, steps=args.steps) for job in jobs]
     if args.only:
         wanted = {w.strip() for w in args.only.split(",")}
         jobs = [j for j in jobs if j.name in wanted or j.algo in wanted]

@@ -1,0 +1,77 @@
+"""Ship a trained VAE into data/vae/: its weights and metadata, a held-out sample, a figure.
+
+    python scripts/ship_vae.py --run runs/vae-cpu --data runs/birdview-50k [--overwrite]
+
+Copies `vae.pt` and `vae.json` from the training run, saves 1000 images of the run's
+held-out split (the same seeded split `drlurban.vae_training.train` made, never trained on)
+as `data/vae/held_out_sample.npz` for the notebooks, recomputes the per-layer IoU on that
+sample into `vae.json`, and draws originals above reconstructions into
+`docs/vae_reconstructions.png`. Refuses to replace shipped weights unless --overwrite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from drlurban import birdview_dataset  # noqa: E402
+from drlurban.vae import load_weights  # noqa: E402
+from drlurban.vae_metrics import LAYER_GOALS, layer_iou  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLE = 1000
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--run", type=Path, required=True)
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--out", type=Path, default=ROOT / "data" / "vae")
+    parser.add_argument("--overwrite", action="store_true")
+    args = parser.parse_args()
+
+    target = args.out / "vae.pt"
+    if target.exists() and not args.overwrite:
+        raise SystemExit(f"{target} exists; pass --overwrite to replace the shipped weights")
+    meta = json.loads((args.run / "vae.json").read_text())
+    images = birdview_dataset.load(args.data, meta["images"])
+    order = np.random.default_rng(meta["seed"]).permutation(len(images))
+    held_out = images[order[: meta["held_out"]]][:SAMPLE]
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(args.run / "vae.pt", target)
+    shutil.copy2(args.run / "log.csv", args.out / "log.csv")
+    np.savez_compressed(args.out / "held_out_sample.npz", images=held_out)
+    vae = load_weights(target)
+    reconstructions = vae.reconstruct(held_out)
+    meta["shipped_sample_iou"] = layer_iou(held_out, reconstructions)
+    meta["iou_goals"] = LAYER_GOALS
+    meta["dataset"] = json.loads((args.data / birdview_dataset.META).read_text())
+    meta["shipped_by"] = "python scripts/ship_vae.py " + f"--run {args.run} --data {args.data}"
+    (args.out / "vae.json").write_text(json.dumps(meta, indent=2) + "\n")
+
+    fig, axes = plt.subplots(2, 8, figsize=(16, 4.4))
+    for k in range(8):
+        i = k * (SAMPLE // 8)
+        axes[0, k].imshow(held_out[i])
+        axes[1, k].imshow(reconstructions[i])
+        axes[0, k].axis("off")
+        axes[1, k].axis("off")
+    iou = ", ".join(f"{name} {value:.2f}" for name, value in meta["shipped_sample_iou"].items())
+    fig.suptitle(f"held-out bird-views (top) and VAE reconstructions (bottom); layer IoU: {iou}")
+    fig.tight_layout()
+    (ROOT / "docs").mkdir(exist_ok=True)
+    fig.savefig(ROOT / "docs" / "vae_reconstructions.png", dpi=80)
+    print(json.dumps(meta["shipped_sample_iou"], indent=2))
+
+
+if __name__ == "__main__":
+    main()
