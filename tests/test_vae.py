@@ -98,3 +98,29 @@ def test_layer_masks_and_iou_on_painted_images():
     shifted[0, 5, 5] = (128, 128, 128)
     shifted[0, 5, 4] = (0, 255, 0)
     assert layer_iou(image, shifted)["others"] == 0.0
+
+
+def test_latent_observation_is_the_frozen_encoding_of_the_bird_view(tmp_path):
+    import gymnasium as gym
+
+    import drlurban  # noqa: F401
+
+    vae = VAE()
+    save_weights(vae, tmp_path / "vae.pt")
+    env = gym.make("drlurban/Roundabout-v0", scenario="dense", observation="latent",
+                   config={"observation_config": {"vae": str(tmp_path / "vae.pt")}})
+    assert env.observation_space.shape == (64,) and env.observation_space.dtype == np.float32
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(np.zeros(2, dtype=np.float32))
+    latent = env.unwrapped.observation
+    assert obs.shape == (64,) and obs.dtype == np.float32
+    np.testing.assert_allclose(obs, Encoder(load_weights(tmp_path / "vae.pt")).encode(latent.image)[0], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="unknown latent observation_config key 'vea'"):
+        gym.make("drlurban/Roundabout-v0", observation="latent", config={"observation_config": {"vea": "x"}})
+
+
+def test_shipped_weights_load():
+    from drlurban.vae import DEFAULT_WEIGHTS
+
+    vae = load_weights(DEFAULT_WEIGHTS)
+    assert vae.latent_size == 64
