@@ -89,7 +89,7 @@ def train(
             optimizer.step()
             for key in sums:
                 sums[key] += terms[key].item() * len(x)
-            bar.set_postfix(loss=f"{terms['loss'].item():.0f}")
+            bar.set_postfix(loss=f"{terms['loss'].item():.0f}", refresh=False)
         train_means = {k: v / len(x_train) for k, v in sums.items()}
         val_means = evaluate_loss(vae, x_val, batch_size, object_weight)
         row = [epoch + 1, *(round(train_means[k], 3) for k in ("loss", "kl", "nll"))]
