@@ -68,14 +68,21 @@ def plan(quick: bool = False, seeds: int = 3) -> list[Job]:
 
 
 def run_job(job: Job, results: Path, work: Path, threads: int = 1, progress: bool = False) -> dict:
-    """Train, evaluate and publish one job; returns its summary. Skips a finished job."""
+    """Train, evaluate and publish one job; returns its summary.
+
+    A job already published with the same budget is skipped; one published with another
+    budget is trained on (from its checkpoint, if the run folder is still there) and
+    replaced once the new results are complete.
+    """
     import torch
 
     from drlurban.agents.loop import evaluate, train
 
     final = Path(results) / job.name
     if (final / "summary.json").is_file():
-        return json.loads((final / "summary.json").read_text())
+        published = json.loads((final / "summary.json").read_text())
+        if published["job"]["steps"] == job.steps:
+            return published
     torch.set_num_threads(threads)
     run_dir = Path(work) / job.name
     env_kwargs = {"scenario": job.scenario, "observation": job.obs,

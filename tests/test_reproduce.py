@@ -1,6 +1,7 @@
 """The reproduction's runner and its success table."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -71,3 +72,8 @@ def test_run_job_publishes_complete_results_and_skips_finished_ones(tmp_path):
     assert (folder / "summary.json").stat().st_mtime_ns == stamp
     outcomes = LocalRunner(workers=1).run([job], results, work)
     assert outcomes[job.name] == summary
+    # A larger budget trains on from the run's checkpoint and replaces the published job.
+    longer = replace(job, steps=400)
+    extended = run_job(longer, results, work)
+    assert extended["job"]["steps"] == 400
+    assert int(pd.read_csv(folder / "progress.csv")["step"].iloc[-1]) == 400
