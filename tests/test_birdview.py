@@ -16,11 +16,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from highway_env.vehicle.kinematics import Vehicle
 
 import drlurban  # noqa: F401  (registers the env)
 from drlurban import raster
 from drlurban.birdview import BirdView, BirdViewConfig
+from scenes import ahead, place
 
 NORTH = -np.pi / 2
 EGO_PIXEL_256 = (127.5, 204.3)
@@ -32,22 +32,6 @@ def env():
     task = gym.make("drlurban/Roundabout-v0", scenario="empty", observation="birdview").unwrapped
     task.reset(seed=0)
     return task
-
-
-def place(env, ego, others=(), view=None):
-    """Put the ego at (x, y, heading) and other vehicles at theirs; restart the history."""
-    env.ego.position = np.array(ego[:2], dtype=float)
-    env.ego.heading = float(ego[2])
-    env.road.vehicles[:] = [env.ego] + [Vehicle(env.road, np.array(p[:2], dtype=float), p[2], 0.0) for p in others]
-    view = view or env.observation
-    view.reset()
-    return view
-
-
-def ahead(x, y, heading, distance, right=0.0):
-    """The point `distance` ahead of and `right` to the right of a pose (y south)."""
-    c, s = np.cos(heading), np.sin(heading)
-    return (x + distance * c - right * s, y + distance * s + right * c, heading)
 
 
 def centroid(weights: np.ndarray) -> tuple[float, float]:

@@ -11,10 +11,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from highway_env.vehicle.kinematics import Vehicle
 
 import drlurban  # noqa: F401  (registers the env)
 from drlurban.frontview import FrontView
+from scenes import ahead, place
 
 NORTH = -np.pi / 2
 EGO = (2.0, 58.0, NORTH)  # on the south approach, facing the roundabout
@@ -25,20 +25,6 @@ def env():
     task = gym.make("drlurban/Roundabout-v0", scenario="empty", observation="front").unwrapped
     task.reset(seed=0)
     return task
-
-
-def place(env, ego, others=(), view=None):
-    env.ego.position = np.array(ego[:2], dtype=float)
-    env.ego.heading = float(ego[2])
-    env.road.vehicles[:] = [env.ego] + [Vehicle(env.road, np.array(p[:2], dtype=float), p[2], 0.0) for p in others]
-    view = view or env.observation
-    view.reset()
-    return view
-
-
-def ahead(x, y, heading, distance, right=0.0):
-    c, s = np.cos(heading), np.sin(heading)
-    return (x + distance * c - right * s, y + distance * s + right * c, heading)
 
 
 def vehicle_pixels(image: np.ndarray) -> np.ndarray:
