@@ -14,7 +14,7 @@ from drlurban.results_table import bootstrap_mean, format_table, load_runs, succ
 def test_wilson_interval_against_known_values():
     lo, hi = wilson(8, 10)
     assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
-    assert wilson(0, 50)[0] == pytest.approx(0.0, abs=1e-12) and wilson(0, 50)[1] == pytest.approx(0.0714, abs=1e-4)
+    assert wilson(0, 50)[0] == 0.0 and wilson(0, 50)[1] == pytest.approx(0.0714, abs=1e-4)
     assert wilson(50, 50)[1] == 1.0
 
 
