@@ -21,6 +21,24 @@ def drive(env, controller, max_steps=600):
     return infos
 
 
+def hold(env, action, decisions):
+    """Step with one action until the episode ends or `decisions` pass; the last step's
+    (terminated, truncated, info)."""
+    for _ in range(decisions):
+        _, _, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32))
+        if terminated or truncated:
+            break
+    return terminated, truncated, info
+
+
+def stopped_car_ahead(env, longitudinal=118.0):
+    """A stopped car on the ego's lane, 8 m ahead of the default start."""
+    blocker = env.sim.other.make_on_lane(env.road, ("ser", "ses", 0), longitudinal=longitudinal, speed=0.0)
+    blocker.target_speed = 0.0
+    env.road.vehicles.append(blocker)
+    return blocker
+
+
 @pytest.mark.parametrize("seed", range(10))
 def test_route_follower_reaches_the_goal_in_the_empty_scenario(seed):
     env = gym.make("drlurban/Roundabout-v0", scenario="empty")
@@ -95,14 +113,9 @@ def test_collision_terminates_with_the_collision_reward():
     env.reset(seed=0)
     # A stopped car 8 m ahead of the ego, on its lane.
     lane = env.network.get_lane(("ser", "ses", 0))
-    blocker = env.sim.other.make_on_lane(env.road, ("ser", "ses", 0), longitudinal=118.0, speed=0.0)
-    blocker.target_speed = 0.0
-    env.road.vehicles.append(blocker)
+    blocker = stopped_car_ahead(env)
     assert lane.local_coordinates(blocker.position)[0] == pytest.approx(118.0)
-    for _ in range(10):
-        _, reward, terminated, truncated, info = env.step(np.array([1.0, 0.0]))
-        if terminated:
-            break
+    terminated, truncated, info = hold(env, [1.0, 0.0], 10)
     assert terminated and not truncated
     assert info["termination"] == "collision"
     assert info["reward_terms"]["r_c"] == -10.0
@@ -111,10 +124,7 @@ def test_collision_terminates_with_the_collision_reward():
 def test_leaving_the_road_terminates():
     env = RoundaboutTask(scenario="empty", config={"initial_speed": 5.0})
     env.reset(seed=0)
-    for _ in range(30):
-        _, _, terminated, _, info = env.step(np.array([0.0, 1.0]))
-        if terminated:
-            break
+    _, _, info = hold(env, [0.0, 1.0], 30)
     assert info["termination"] == "off_road"
     assert not env.roadmap.on_road(env.ego.position)
 
@@ -133,10 +143,7 @@ def test_time_limit_truncates():
 def test_off_route_ends_an_episode_that_took_a_wrong_turn():
     env = RoundaboutTask(scenario="empty", config={"route_deviation_limit": 1.0, "initial_speed": 5.0})
     env.reset(seed=0)
-    for _ in range(30):
-        _, _, terminated, _, info = env.step(np.array([0.0, 0.3]))
-        if terminated:
-            break
+    _, _, info = hold(env, [0.0, 0.3], 30)
     assert info["termination"] == "off_route"
     assert info["route_distance"] > 1.0
 
@@ -281,13 +288,7 @@ def test_collisions_are_classified_by_the_other_cars_pose():
     assert classify_collision((1.0, 2.5), 1.4) == "side"
     env = RoundaboutTask(scenario="empty", config={"initial_speed": 5.0})
     env.reset(seed=0)
-    blocker = env.sim.other.make_on_lane(env.road, ("ser", "ses", 0), longitudinal=118.0, speed=0.0)
-    blocker.target_speed = 0.0
-    env.road.vehicles.append(blocker)
-    info = {}
-    for _ in range(10):
-        _, _, terminated, _, info = env.step(np.array([1.0, 0.0]))
-        if terminated:
-            break
+    stopped_car_ahead(env)
+    _, _, info = hold(env, [1.0, 0.0], 10)
     assert info["termination"] == "collision" and info["collision"]["kind"] == "rear_end"
     assert info["collision"]["relative_position"][0] > 0
