@@ -30,7 +30,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import drlurban  # noqa: E402,F401
-from drlurban import raster  # noqa: E402
+from drlurban import birdview, frontview, raster  # noqa: E402
 from drlurban.controller import RouteFollower  # noqa: E402
 
 
@@ -69,9 +69,9 @@ def main() -> None:
         cv2.setNumThreads(args.threads)
 
     env = gym.make("drlurban/Roundabout-v0", scenario="dense", observation="birdview").unwrapped
-    front = drlurban.frontview.FrontView(env, {})
+    front = frontview.FrontView(env, {})
     # A second bird-view fed the same ticks, to time the history bookkeeping apart.
-    shadow = drlurban.birdview.BirdView(env, {})
+    shadow = birdview.BirdView(env, {})
     stock64 = grayscale_observation(64, 1.6)
     stock256 = grayscale_observation(256, 6.4)
     # The same observation classes, pointed at our scene.
