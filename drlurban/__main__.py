@@ -9,7 +9,7 @@ import sys
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m drlurban", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    from drlurban import demo, reproduce, vae_cli
+    from drlurban import ablations, demo, reproduce, vae_cli
     from drlurban.agents import cli as agents_cli
 
     demo.add_parser(commands)
@@ -17,6 +17,7 @@ def main(argv: list[str] | None = None) -> int:
     agents_cli.add_evaluate_parser(commands)
     vae_cli.add_parsers(commands)
     reproduce.add_parsers(commands)
+    ablations.add_parsers(commands)
     args = parser.parse_args(argv)
     outcome = args.func(args)
     return outcome if type(outcome) is int else 0  # some commands return their results

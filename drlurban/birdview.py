@@ -28,6 +28,13 @@ resolution (the road when the map changes, the route when the route changes, che
 each reset) and each frame warps that canvas with one cv2.warpAffine; only the vehicle boxes
 are drawn per frame. See benchmarks/raster_speed.py.
 
+Velocity (`velocity_horizon`, an addition for the ablations; off by default): the paper
+lets the fading history carry the speeds. With tau = velocity_horizon > 0 every box,
+the ego's too, is drawn from the vehicle's rear to where its front will be in tau seconds
+at its current speed, i.e. max(v, 0) * tau longer: a stopped car is a plain box, a car at
+8 m/s with tau = 1 s a box 8 m longer. The speed is then explicit in the newest frame
+alone. The vehicle's pose (and the view's anchor on the ego) is unchanged.
+
 For teaching and ablations, `BirdView.layers()` returns every layer as a separate mask
 together with the composed images.
 """
@@ -58,6 +65,7 @@ class BirdViewConfig:
     history_length: int = 4  # frames in the sliding window, the current one included
     history_interval: float = 0.4  # [s] between frames; a multiple of the simulation tick
     history: bool = True  # False: the current frame only (an ablation)
+    velocity_horizon: float = 0.0  # tau [s]: each box reaches v * tau further forward; 0: off
     oldest_brightness: float = 0.25  # of the oldest frame; the newest is 1, linear between
     layers: tuple[str, ...] = LAYERS  # the layers drawn (any subset of LAYERS)
     route_width: float = 2.0  # [m]
@@ -88,6 +96,8 @@ class BirdViewConfig:
             fail("history_interval", "must be a positive number of seconds")
         if not isinstance(self.history, (bool, np.bool_)):
             fail("history", "must be True or False")
+        if not is_number(self.velocity_horizon) or self.velocity_horizon < 0:
+            fail("velocity_horizon", "must be a number of seconds >= 0 (0: boxes of the vehicles' size)")
         if not is_number(self.oldest_brightness) or not 0 <= self.oldest_brightness <= 1:
             fail("oldest_brightness", "must lie in [0, 1]")
         if isinstance(self.layers, str) or not isinstance(self.layers, tuple):
@@ -121,28 +131,44 @@ class BirdViewConfig:
 
 @dataclass
 class Snapshot:
-    """The boxes of one simulation tick: rows (x, y, heading, length, width)."""
+    """The vehicles of one simulation tick: rows (x, y, heading, length, width), and how far
+    each box reaches beyond the vehicle's front (`reach`, others then the ego; None: not at all)."""
 
     tick: int
     ego: np.ndarray  # (5,)
     others: np.ndarray  # (N, 5)
+    reach: np.ndarray | None = None  # (N + 1,) [m]
     _corners: np.ndarray | None = None
+
+    def boxes(self) -> np.ndarray:
+        """The boxes as drawn, rows (x, y, heading, length, width), the others then the ego."""
+        rows = np.vstack([self.others, self.ego[None, :]])
+        if self.reach is not None:
+            heading = rows[:, 2]
+            rows[:, 0] += 0.5 * self.reach * np.cos(heading)
+            rows[:, 1] += 0.5 * self.reach * np.sin(heading)
+            rows[:, 3] += self.reach
+        return rows
 
     def corners(self) -> np.ndarray:
         """World corners (N + 1, 4, 2) of the others' boxes and, last, the ego's."""
         if self._corners is None:
-            rows = np.vstack([self.others, self.ego[None, :]])
+            rows = self.boxes()
             self._corners = raster.box_corners(rows[:, :2], rows[:, 2], rows[:, 3], rows[:, 4])
         return self._corners
 
 
-def snapshot(env, tick: int) -> Snapshot:
+def snapshot(env, tick: int, velocity_horizon: float = 0.0) -> Snapshot:
+    """The vehicles now; with a velocity horizon tau > 0 each box reaches max(v, 0) * tau
+    further forward (see the module's docstring, "Velocity")."""
     ego = env.ego
-    rows = [
-        (v.position[0], v.position[1], v.heading, v.LENGTH, v.WIDTH) for v in env.road.vehicles if v is not ego
-    ]
-    others = np.array(rows, dtype=np.float64).reshape(-1, 5)
-    return Snapshot(tick, np.array([ego.position[0], ego.position[1], ego.heading, ego.LENGTH, ego.WIDTH]), others)
+    others = [v for v in env.road.vehicles if v is not ego]
+    rows = [(v.position[0], v.position[1], v.heading, v.LENGTH, v.WIDTH) for v in others]
+    reach = None
+    if velocity_horizon > 0:
+        reach = velocity_horizon * np.maximum([v.speed for v in others] + [ego.speed], 0.0)
+    return Snapshot(tick, np.array([ego.position[0], ego.position[1], ego.heading, ego.LENGTH, ego.WIDTH]),
+                    np.array(rows, dtype=np.float64).reshape(-1, 5), reach)
 
 
 @dataclass
@@ -239,12 +265,12 @@ class BirdView:
     def reset(self) -> None:
         self._prepare()
         self._tick = 0
-        self._history = [snapshot(self.env, 0)]
+        self._history = [snapshot(self.env, 0, self.config.velocity_horizon)]
 
     def tick(self) -> None:
         self._tick += 1
         if self.frames > 1 and self._tick % self.stride == 0:
-            self._history.append(snapshot(self.env, self._tick))
+            self._history.append(snapshot(self.env, self._tick, self.config.velocity_horizon))
             oldest = self._tick - (self.frames - 1) * self.interval_ticks
             while len(self._history) > 1 and self._history[1].tick <= oldest:
                 self._history.pop(0)
@@ -256,10 +282,10 @@ class BirdView:
     def window(self) -> list[Snapshot]:
         """The frames of the sliding window, newest (the current state) first."""
         if not self._history:
-            self._history = [snapshot(self.env, self._tick)]
+            self._history = [snapshot(self.env, self._tick, self.config.velocity_horizon)]
         newest = self._history[-1]
         if newest.tick != self._tick:
-            newest = snapshot(self.env, self._tick)
+            newest = snapshot(self.env, self._tick, self.config.velocity_horizon)
         frames = [newest]
         for j in range(1, self.frames):
             target = self._tick - j * self.interval_ticks
@@ -327,7 +353,7 @@ class BirdView:
             self._route_mask = raster.WorldCanvas(mask, self._canvas_road.origin, self._canvas_road.metres_per_pixel)
         route = self._route_mask.warp(affine, (n, n)) > 127
         masks = {}
-        for name, rows_of in (("others", lambda f: f.others), ("ego", lambda f: f.ego[None, :])):
+        for name, rows_of in (("others", lambda f: f.boxes()[:-1]), ("ego", lambda f: f.boxes()[-1:])):
             newest = np.zeros((n, n), dtype=np.uint8)
             history = np.zeros((n, n), dtype=np.uint8)
             for j, frame in enumerate(frames):

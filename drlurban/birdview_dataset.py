@@ -38,15 +38,22 @@ def collect(
     shard_size: int = SHARD_SIZE,
     overwrite: bool = False,
     fast_sim: bool | None = None,
+    birdview: dict | None = None,
     progress: bool = True,
     command: str | None = None,
 ) -> dict:
     """Drive and save `n` bird-views under `out`; returns the dataset's metadata.
 
     Episode e uses scenario scenarios[e % len(scenarios)], env seed (seed, e) and a driver
-    whose noise is seeded the same way. Refuses to write into an existing dataset unless
-    `overwrite`.
+    whose noise is seeded the same way. `birdview`: the bird-view's settings
+    (`observation_config`, e.g. {"velocity_horizon": 1.0}); the images must stay 64 x 64.
+    Refuses to write into an existing dataset unless `overwrite`.
     """
+    from drlurban.birdview import BirdViewConfig
+
+    birdview = dict(birdview or {})
+    if BirdViewConfig.from_dict(birdview).size != 64:
+        raise ValueError(f"bird-view datasets hold 64 x 64 images; got birdview size {birdview['size']!r}")
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         if not overwrite:
@@ -57,6 +64,7 @@ def collect(
         if name not in ("dense", "empty"):
             raise ValueError(f"unknown scenario {name!r}; accepted: ['dense', 'empty']")
     config = {} if fast_sim is None else {"fast_sim": fast_sim}
+    config["observation_config"] = birdview
     envs = {
         name: gym.make("drlurban/Roundabout-v0", scenario=name, observation="birdview", config=config)
         for name in scenarios
@@ -95,6 +103,7 @@ def collect(
         "scenarios": list(scenarios),
         "noise": noise,
         "noise_hold": noise_hold,
+        "birdview": birdview,
         "episodes": episodes,
         "terminations": causes,
         "seconds": round(time.time() - start, 1),

@@ -163,6 +163,9 @@ class RoundaboutTask(gym.Env):
         _check_choice("action_type", c["action_type"], ACTION_TYPES)
         _check_choice("observation", c["observation"], accepted_observations())
         _check_choice("off_route_shape", c["reward"]["off_route_shape"], OFF_ROUTE_SHAPES)
+        limit = c["reward"]["speed_limit"]
+        if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float)) or limit <= 0):
+            raise ValueError(f"reward speed_limit must be a positive speed [m/s] or None (no fold), got {limit!r}")
         if not isinstance(c["frame_skip"], (int, np.integer)) or c["frame_skip"] < 1:
             raise ValueError(f"frame_skip must be a positive integer, got {c['frame_skip']!r}")
         if not isinstance(c["max_steps"], (int, np.integer)) or c["max_steps"] < 1:

@@ -41,11 +41,14 @@ class Job:
     eval_every: int = 5000
     eval_steps: int = 1000
     episodes: int = EVALUATION_EPISODES
-    overrides: dict = field(default_factory=dict, hash=False, compare=False)
+    overrides: dict = field(default_factory=dict, hash=False, compare=False)  # the agent's config
+    variant: str = ""  # names a changed setting (ablations); part of the job's name
+    env_config: dict = field(default_factory=dict, hash=False, compare=False)  # the task's config
 
     @property
     def name(self) -> str:
-        return f"{self.algo}-{self.scenario}-s{self.seed}"
+        middle = f"-{self.variant}" if self.variant else ""
+        return f"{self.algo}-{self.scenario}{middle}-s{self.seed}"
 
     @property
     def obs(self) -> str:
@@ -87,6 +90,8 @@ def run_job(job: Job, results: Path, work: Path, threads: int = 1, progress: boo
     run_dir = Path(work) / job.name
     env_kwargs = {"scenario": job.scenario, "observation": job.obs,
                   "action_type": "discrete" if job.algo == "ddqn" else "continuous"}
+    if job.env_config:
+        env_kwargs["config"] = job.env_config
     start = time.time()
     resume = (run_dir / "checkpoint.pt").is_file()
     train(job.algo, "drlurban/Roundabout-v0", steps=job.steps, seed=job.seed, run_dir=run_dir,

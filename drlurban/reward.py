@@ -10,7 +10,7 @@ OFF_ROUTE_SHAPES = ("discrete", "linear", "quadratic")
 
 def default_reward_config() -> dict:
     return {
-        "speed_limit": 5.0,  # r_v folds to 2 * limit - v above it (the paper: 10 - v above 5 m/s)
+        "speed_limit": 5.0,  # r_v folds to 2 * limit - v above it (the paper: 10 - v above 5 m/s); None: no fold
         "collision": -10.0,  # r_c on the tick of a collision
         "off_route": -1.0,  # r_o at (discrete: beyond) the distance below
         "off_route_distance": 2.0,  # [m]
@@ -30,7 +30,8 @@ def reward_terms(
     """The five terms for one tick.
 
     - r_v: the ego's speed along the route (v cos of the heading error), folded to
-      2 * limit - r_v above the speed limit, so that speeding earns less;
+      2 * limit - r_v above the speed limit, so that speeding earns less (a limit of None:
+      no fold, r_v is the speed along the route, an ablation);
     - r_alpha: -w * alpha^2 on the steering angle alpha [rad] (the paper writes 0.5 alpha^2
       and calls it a penalty, so the sign is negative);
     - r_c: the collision reward on the tick of a collision, else 0;
@@ -40,7 +41,7 @@ def reward_terms(
     - c: a constant.
     """
     limit = config["speed_limit"]
-    r_v = speed_along_route if speed_along_route <= limit else 2.0 * limit - speed_along_route
+    r_v = speed_along_route if limit is None or speed_along_route <= limit else 2.0 * limit - speed_along_route
     r_alpha = -config["steering_weight"] * steering**2
     r_c = config["collision"] if collided else 0.0
     shape = config["off_route_shape"]

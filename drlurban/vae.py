@@ -175,9 +175,22 @@ def save_weights(vae: VAE, path: Path, metadata: dict | None = None) -> None:
         path.with_suffix(".json").write_text(json.dumps(metadata, indent=2) + "\n")
 
 
-def load_weights(path: Path | str = DEFAULT_WEIGHTS) -> VAE:
-    """A VAE from a state_dict file; a missing, corrupt or mismatched file raises ValueError."""
+PROJECT_ROOT = DEFAULT_WEIGHTS.parents[2]
+
+
+def resolve_weights(path: Path | str) -> Path:
+    """`path` as given, or, if relative and not found from the working folder, relative to
+    the project's root (so that run settings can name the shipped "data/vae-velocity/vae.pt")."""
     path = Path(path)
+    if not path.is_absolute() and not path.exists() and (PROJECT_ROOT / path).exists():
+        return PROJECT_ROOT / path
+    return path
+
+
+def load_weights(path: Path | str = DEFAULT_WEIGHTS) -> VAE:
+    """A VAE from a state_dict file (see `resolve_weights`); a missing, corrupt or
+    mismatched file raises ValueError."""
+    path = resolve_weights(path)
     if not path.is_file():
         raise ValueError(f"no VAE weights at {path}; train them with `python -m drlurban train-vae`")
     try:

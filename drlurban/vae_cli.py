@@ -15,6 +15,8 @@ def add_parsers(commands) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scenarios", default="dense,empty", help="comma-separated, used in turn (default dense,empty)")
     p.add_argument("--noise", type=float, default=0.3, help="std of the driver's action noise (default 0.3)")
+    p.add_argument("--birdview", type=json.loads, default=None, metavar="JSON",
+                   help='bird-view settings as JSON, e.g. \'{"velocity_horizon": 1.0}\' (default: the paper\'s)')
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
     p.set_defaults(func=_collect)
 
@@ -47,6 +49,7 @@ def _collect(args) -> int:
             seed=args.seed,
             scenarios=tuple(s.strip() for s in args.scenarios.split(",") if s.strip()),
             noise=args.noise,
+            birdview=args.birdview,
             overwrite=args.overwrite,
             command=_command(),
         )
