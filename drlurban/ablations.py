@@ -20,7 +20,7 @@ Comparisons (SAC unless said):
 
 The summary (`ablation-table`) gives, per variant, the mean share of evaluation episodes
 reaching each checkpoint with a bootstrap 95 % interval over seeds, the termination causes
-and, of the collisions, the rear-end ones; it is written to data/ablations/summary.csv and
+(`ended_<cause>`, episodes) and the kinds of collision (`rear_end`, `side`, `hit_from_behind`); it is written to data/ablations/summary.csv and
 summary.md.
 """
 
@@ -147,7 +147,7 @@ def summary_table(results: Path = RESULTS) -> pd.DataFrame:
                 for kind, n in r["summary"].get("collision_kinds", {}).items():
                     kinds[kind] = kinds.get(kind, 0) + n
             for cause in ("goal", "collision", "off_road", "off_route", "time_limit"):
-                row[cause] = causes.get(cause, 0)
+                row[f"ended_{cause}"] = causes.get(cause, 0)
             for kind in ("rear_end", "side", "hit_from_behind"):
                 row[kind] = kinds.get(kind, 0)
             row["rear_end_per_episode"] = row["rear_end"] / row["episodes"]
@@ -170,7 +170,7 @@ def format_summary(table: pd.DataFrame) -> str:
             label = r["variant"] + (" (paper)" if r["paper_setting"] else "")
             steps = ", ".join(f"{s:,}" for s in r["steps"])
             out.append(f"| {label} | {r['seeds']} | {steps} | " + " | ".join(cells)
-                       + f" | {r['return_mean']:.0f} | {r['collision']} ({r['rear_end']}) | {r['off_route']} | {r['time_limit']} |")
+                       + f" | {r['return_mean']:.0f} | {r['ended_collision']} ({r['rear_end']}) | {r['ended_off_route']} | {r['ended_time_limit']} |")
         out.append("")
     return "\n".join(out)
 

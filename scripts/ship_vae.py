@@ -1,12 +1,14 @@
 """Ship a trained VAE into data/vae/: its weights and metadata, a held-out sample, a figure.
 
     python scripts/ship_vae.py --run runs/vae-cpu --data runs/birdview-50k [--overwrite]
+    python scripts/ship_vae.py --run runs/vae-velocity --data runs/birdview-velocity-50k \
+        --out data/vae-velocity --figure docs/vae_velocity_reconstructions.png
 
 Copies `vae.pt` and `vae.json` from the training run, saves 1000 images of the run's
 held-out split (the same seeded split `drlurban.vae_training.train` made, never trained on)
 as `data/vae/held_out_sample.npz` for the notebooks, recomputes the per-layer IoU on that
 sample into `vae.json`, and draws originals above reconstructions into
-`docs/vae_reconstructions.png`. Refuses to replace shipped weights unless --overwrite.
+`docs/vae_reconstructions.png` (or --figure). Refuses to replace shipped weights unless --overwrite.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ def main() -> None:
     parser.add_argument("--run", type=Path, required=True)
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--out", type=Path, default=ROOT / "data" / "vae")
+    parser.add_argument("--figure", type=Path, default=ROOT / "docs" / "vae_reconstructions.png")
     parser.add_argument("--overwrite", action="store_true")
     args = parser.parse_args()
 
@@ -55,7 +58,7 @@ def main() -> None:
     meta["shipped_sample_iou"] = layer_iou(held_out, reconstructions)
     meta["iou_goals"] = LAYER_GOALS
     meta["dataset"] = json.loads((args.data / birdview_dataset.META).read_text())
-    meta["shipped_by"] = "python scripts/ship_vae.py " + f"--run {args.run} --data {args.data}"
+    meta["shipped_by"] = "python scripts/ship_vae.py " + f"--run {args.run} --data {args.data} --out {args.out}"
     (args.out / "vae.json").write_text(json.dumps(meta, indent=2) + "\n")
 
     fig, axes = plt.subplots(2, 8, figsize=(16, 4.4))
@@ -68,8 +71,8 @@ def main() -> None:
     iou = ", ".join(f"{name} {value:.2f}" for name, value in meta["shipped_sample_iou"].items())
     fig.suptitle(f"held-out bird-views (top) and VAE reconstructions (bottom); layer IoU: {iou}")
     fig.tight_layout()
-    (ROOT / "docs").mkdir(exist_ok=True)
-    fig.savefig(ROOT / "docs" / "vae_reconstructions.png", dpi=80)
+    args.figure.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.figure, dpi=80)
     print(json.dumps(meta["shipped_sample_iou"], indent=2))
 
 

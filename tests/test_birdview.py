@@ -245,3 +245,26 @@ def test_scene_picture_is_north_up(env):
         assert abs(col - expected[0]) < 0.5 and abs(row - expected[1]) < 0.5
         rows, cols = np.nonzero(changed > 100)
         assert abs(cols.max() - cols.min() - size[0]) <= 1 and abs(rows.max() - rows.min() - size[1]) <= 1
+
+
+def test_velocity_horizon_stretches_each_box_forward_by_its_speed(env):
+    ego = (2.0, 62.0, NORTH)
+
+    def extent(view, speed):
+        place(env, ego, [ahead(*ego, 12.0)], view=view)
+        env.road.vehicles[1].speed = speed  # the car ahead; the ego stands still
+        view.reset()
+        image = view.render(256)
+        green = np.flatnonzero(greenness(image[:, 126:130]).min(axis=1) > 127)
+        red = np.flatnonzero(redness(image[:, 126:130]).min(axis=1) > 127)
+        return green.min(), green.max(), len(red), view.layers().others.sum()
+
+    plain = extent(BirdView(env, {}), 6.0)
+    stretched = extent(BirdView(env, {"velocity_horizon": 1.0}), 6.0)
+    stopped = extent(BirdView(env, {"velocity_horizon": 1.0}), 0.0)
+    assert abs((plain[1] - plain[0] + 1) - 5.0 * 6.4) <= 1  # 5 m long
+    assert abs((stretched[1] - stretched[0] + 1) - 11.0 * 6.4) <= 2  # 5 m + 6 m/s x 1 s, forward
+    assert stretched[1] == plain[1]  # the rear stays where it was
+    assert stopped == plain  # a standing car is a plain box
+    assert stretched[2] == plain[2]  # the standing ego too
+    assert stretched[3] > 2 * plain[3] > 0  # the layer's mask follows

@@ -1,0 +1,97 @@
+"""The ablations: their switches, their plan and their summary."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+
+import drlurban  # noqa: F401  (registers the env)
+from drlurban.ablations import COMPARISONS, VARIANTS, format_summary, missing_inputs, plan, summary_table
+from drlurban.reward import default_reward_config, reward_terms
+from drlurban.vae import DEFAULT_WEIGHTS, resolve_weights
+
+
+def test_without_the_speed_fold_r_v_is_the_speed():
+    folded, plain = default_reward_config(), {**default_reward_config(), "speed_limit": None}
+    assert reward_terms(7.0, 0.0, False, 0.0, folded)["r_v"] == 3.0  # 10 - 7
+    assert reward_terms(7.0, 0.0, False, 0.0, plain)["r_v"] == 7.0
+    assert reward_terms(4.0, 0.0, False, 0.0, plain)["r_v"] == reward_terms(4.0, 0.0, False, 0.0, folded)["r_v"] == 4.0
+
+
+@pytest.mark.parametrize("limit", [0, -5.0, "5", True])
+def test_a_bad_speed_limit_is_refused(limit):
+    with pytest.raises(ValueError, match=r"speed_limit .*None.*got"):
+        gym.make("drlurban/Roundabout-v0", config={"reward": {"speed_limit": limit}})
+
+
+def test_each_comparison_runs_its_variants_with_the_same_budget_and_seeds():
+    jobs = plan(steps=20_000, seeds=3)
+    names = [job.name for job in jobs]
+    assert len(names) == len(set(names)) == 3 * len(VARIANTS)
+    for comparison, (_, variants) in COMPARISONS.items():
+        chosen = plan(steps=20_000, seeds=3, only=comparison)
+        assert sorted({f"{j.algo}-{j.variant}" for j in chosen}) == sorted(variants)
+        assert {j.steps for j in chosen} == {20_000} and {j.seed for j in chosen} == {0, 1, 2}
+        assert {j.scenario for j in chosen} == {"dense"} and {j.obs for j in chosen} == {"latent"}
+    k1 = next(j for j in jobs if j.name == "sac-dense-k1-s0")
+    assert k1.env_config == {"frame_skip": 1, "max_steps": 2000}  # the episode keeps its 50 s
+    assert next(j for j in jobs if j.name == "ddqn-dense-uniform-s1").overrides == {"exploration": "uniform"}
+
+
+def test_unknown_ablation_names_are_refused_with_the_accepted_ones():
+    with pytest.raises(ValueError, match=r"unknown ablation\(s\) \['frameskip'\].*'frame_skip'"):
+        plan(only="frameskip")
+
+
+def test_the_velocity_variant_needs_its_own_vae():
+    velocity = plan(only="sac-velocity")
+    assert missing_inputs(velocity) == ([] if resolve_weights("data/vae-velocity/vae.pt").is_file()
+                                        else ["data/vae-velocity/vae.pt"])
+    assert missing_inputs(plan(only="frame_skip")) == []
+
+
+def test_shipped_weights_are_found_from_any_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert resolve_weights("data/vae/vae.pt") == DEFAULT_WEIGHTS
+    assert resolve_weights("elsewhere/vae.pt").as_posix() == "elsewhere/vae.pt"
+
+
+@pytest.mark.parametrize("name", [n for n, v in VARIANTS.items() if v.needs is None])
+def test_every_variant_makes_its_env(name):
+    variant = VARIANTS[name]
+    env = gym.make("drlurban/Roundabout-v0", observation="latent", config=variant.env_config or {},
+                   action_type="discrete" if variant.algo == "ddqn" else "continuous")
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(env.action_space.sample())
+    assert obs.shape == (64,)
+    for key, value in (variant.env_config or {}).items():
+        if not isinstance(value, dict):
+            assert env.unwrapped.config[key] == value
+
+
+def fake_run(folder, algo, variant, seed, checkpoints, collisions):
+    run = folder / f"{algo}-dense-{variant}-s{seed}"
+    run.mkdir()
+    pd.DataFrame({"checkpoint": checkpoints}).to_csv(run / "episodes.csv", index=False)
+    summary = {"job": {"algo": algo, "scenario": "dense", "seed": seed, "steps": 20_000, "variant": variant},
+               "return_mean": 100.0 * seed, "terminations": {"goal": int(np.sum(np.array(checkpoints) == 5)), "collision": sum(collisions.values())},
+               "collision_kinds": collisions}
+    (run / "summary.json").write_text(json.dumps(summary))
+
+
+def test_summary_pairs_each_variant_with_the_paper_setting(tmp_path):
+    fake_run(tmp_path, "sac", "base", 0, [5] * 3 + [1] * 7, {"rear_end": 4, "side": 3})
+    fake_run(tmp_path, "sac", "base", 1, [5] * 5 + [1] * 5, {"rear_end": 2, "side": 3})
+    fake_run(tmp_path, "sac", "k10", 0, [1] * 10, {"side": 10})
+    table = summary_table(tmp_path)
+    base = table[(table.comparison == "frame_skip") & (table.variant == "sac-base")].iloc[0]
+    assert base.paper_setting and base.seeds == 2 and base.episodes == 20
+    assert base.goal == pytest.approx(0.4) and base.entrance == 1.0
+    assert base.rear_end == 6 and base.rear_end_per_episode == pytest.approx(0.3)
+    k10 = table[table.variant == "sac-k10"].iloc[0]
+    assert k10.goal == 0.0 and k10.goal_high == pytest.approx(0.2775, abs=1e-3)  # one seed: Wilson
+    assert set(table.comparison) == {"off_route_shape", "speed_fold", "steering_penalty", "frame_skip", "velocity"}
+    text = format_summary(table)
+    assert "### frame_skip" in text and "| sac-base (paper) | 2 | 20,000 | 100% [100%, 100%]" in text
