@@ -42,8 +42,9 @@ def resolve_driver(driver: str) -> Path | None:
     return path
 
 
-def run_episode(scenario: str = "dense", seed: int = 0, agent_path: Path | None = None):
-    """Frames (RGB arrays), the last info and the return of one episode."""
+def run_episode(scenario: str = "dense", seed: int = 0, agent_path: Path | None = None, max_decisions: int | None = None):
+    """Frames (RGB arrays), the last info and the return of one episode (or of its first
+    `max_decisions` decisions)."""
     kwargs = {"scenario": scenario, "render_mode": "rgb_array"}
     if agent_path is not None:
         from drlurban.agents.loop import load
@@ -66,7 +67,7 @@ def run_episode(scenario: str = "dense", seed: int = 0, agent_path: Path | None 
         obs, reward, terminated, truncated, info = env.step(policy())
         total += reward
         frames.append(env.render())
-        if terminated or truncated:
+        if terminated or truncated or (max_decisions is not None and len(frames) > max_decisions):
             break
     env.close()
     return frames, info, total
