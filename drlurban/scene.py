@@ -159,6 +159,7 @@ class Traffic:
         self.sim = sim
         self.ego = ego
         self.stopped_for: dict[int, float] = {}  # id(vehicle) -> seconds at standstill
+        self._blocked_by: dict[int, list] = {}  # id(vehicle) -> the cars it waits for, during one tick
 
     # -- the initial population -----------------------------------------------------
     def populate(self) -> None:
@@ -186,12 +187,14 @@ class Traffic:
     def tick(self, dt: float) -> None:
         """Remove vehicles that left or crashed into each other; start new ones."""
         leaving = []
+        self._blocked_by = {}  # nobody moves during this loop: each car's blockers are found once
         for vehicle in self.road.vehicles:
             if vehicle is self.ego:
                 continue
             far = np.linalg.norm(vehicle.position) > self.config.despawn_distance
             if far or (vehicle.crashed and not self.ego.crashed) or self._deadlocked(vehicle, dt):
                 leaving.append(vehicle)
+        self._blocked_by = {}
         for vehicle in leaving:
             self.road.vehicles.remove(vehicle)
             self.stopped_for.pop(id(vehicle), None)
@@ -232,9 +235,12 @@ class Traffic:
         return False
 
     def _blockers(self, vehicle) -> list:
-        lanes = {vehicle.lane_index, getattr(vehicle, "target_lane_index", vehicle.lane_index)}
-        fronts = [self.road.neighbour_vehicles(vehicle, lane)[0] for lane in sorted(lanes)]
-        return [front for front in fronts if front is not None]
+        cache = self._blocked_by
+        if id(vehicle) not in cache:
+            lanes = {vehicle.lane_index, getattr(vehicle, "target_lane_index", vehicle.lane_index)}
+            fronts = [self.road.neighbour_vehicles(vehicle, lane)[0] for lane in sorted(lanes)]
+            cache[id(vehicle)] = [front for front in fronts if front is not None]
+        return cache[id(vehicle)]
 
     def count_within(self, radius: float) -> int:
         """Other vehicles within `radius` metres of the roundabout's centre."""
