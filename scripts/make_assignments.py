@@ -52,7 +52,7 @@ def otter_assign(name: str, result: Path, run_tests: bool = True) -> None:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
     done = subprocess.run(command, env=env, capture_output=True, text=True)
     if done.returncode != 0:
-        raise SystemExit(f"otter assign failed for {name}:\n{done.stdout}{done.stderr}")
+        raise RuntimeError(f"otter assign failed for {name}:\n{done.stdout}{done.stderr}")
 
 
 def number_new_cells(notebook: Path, master_ids: set[str]) -> None:
@@ -96,6 +96,22 @@ def out_of_date(names: list[str], made: Path) -> list[str]:
     return stale
 
 
+def run(names: list[str], out: Path, run_tests: bool, check: bool) -> None:
+    """Make the assignments `names` under `out`, or with `check` compare them with the committed ones."""
+    if check:
+        with tempfile.TemporaryDirectory() as tmp:
+            for name in names:
+                make(name, Path(tmp), run_tests)
+            stale = out_of_date(names, Path(tmp))
+        if stale:
+            raise RuntimeError("out of date (run python scripts/make_assignments.py):\n  " + "\n  ".join(stale))
+        print(f"{len(names)} student notebooks up to date")
+        return
+    for name in names:
+        make(name, out, run_tests)
+        print(f"{name}: {out / 'student' / name}, {out / 'autograder' / name / (name + '-autograder.zip')}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("names", nargs="*", help="assignments to make (default: all)")
@@ -109,19 +125,10 @@ def main() -> None:
     if unknown:
         parser.error(f"unknown assignment(s) {unknown}; known: {known}")
 
-    if args.check:
-        with tempfile.TemporaryDirectory() as tmp:
-            for name in names:
-                make(name, Path(tmp), not args.no_run_tests)
-            stale = out_of_date(names, Path(tmp))
-        if stale:
-            print("out of date (run python scripts/make_assignments.py):\n  " + "\n  ".join(stale))
-            raise SystemExit(1)
-        print(f"{len(names)} student notebooks up to date")
-        return
-    for name in names:
-        make(name, args.out, not args.no_run_tests)
-        print(f"{name}: {args.out / 'student' / name}, {args.out / 'autograder' / name / (name + '-autograder.zip')}")
+    try:
+        run(names, args.out, not args.no_run_tests, args.check)
+    except RuntimeError as error:
+        raise SystemExit(str(error)) from None
 
 
 if __name__ == "__main__":

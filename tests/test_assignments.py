@@ -46,7 +46,7 @@ def made(request, tmp_path_factory):
     """One assignment made into a temporary folder; `otter assign` runs every check on the solutions."""
     name = request.param
     out = tmp_path_factory.mktemp(name)
-    make_assignments.make(name, out)  # raises SystemExit with Otter's report if a check fails
+    make_assignments.make(name, out)  # raises RuntimeError with Otter's report if a check fails
     return name, out
 
 
