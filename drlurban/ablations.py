@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from drlurban.reproduce import RUNNERS, Job
+from drlurban.reproduce import Job, add_backend_arguments, make_runner
 from drlurban.route import CHECKPOINTS
 
 DEFAULT_STEPS = 20_000
@@ -193,8 +193,7 @@ def add_parsers(commands) -> None:
     p.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"decisions per run (default {DEFAULT_STEPS:,})")
     p.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, help=f"seeds per variant (default {DEFAULT_SEEDS})")
     p.add_argument("--only", default=None, help="comma-separated comparisons, variants (e.g. sac-k1) or job names")
-    p.add_argument("--backend", default="local", help=f"runner (default local; accepted: {sorted(RUNNERS)})")
-    p.add_argument("--workers", type=int, default=2, help="local processes (default 2)")
+    add_backend_arguments(p)
     p.add_argument("--results", type=Path, default=RESULTS, help=f"default {RESULTS}")
     p.add_argument("--work", type=Path, default=Path("runs/ablations"), help="runs in progress (default runs/ablations)")
     p.set_defaults(func=_ablate)
@@ -205,11 +204,10 @@ def add_parsers(commands) -> None:
 
 
 def _ablate(args) -> int:
-    if args.backend not in RUNNERS:
-        raise SystemExit(f"unknown backend {args.backend!r}; accepted: {sorted(RUNNERS)}")
     for flag, value in (("--steps", args.steps), ("--seeds", args.seeds), ("--workers", args.workers)):
         if value < 1:
             raise SystemExit(f"{flag} must be a positive integer, got {value}")
+    runner = make_runner(args.backend, args.workers, args.address)
     try:
         jobs = plan(args.steps, args.seeds, args.only)
     except ValueError as error:
@@ -218,7 +216,7 @@ def _ablate(args) -> int:
     if missing:
         raise SystemExit(f"missing {missing}: the velocity variant needs its own VAE; make it with the commands "
                          "in data/vae-velocity/README.md, or leave the variant out (--only)")
-    outcomes = RUNNERS[args.backend](workers=args.workers).run(jobs, args.results, args.work)
+    outcomes = runner.run(jobs, args.results, args.work)
     print(format_summary(write_summary(args.results)))
     return 1 if any(isinstance(o, Exception) for o in outcomes.values()) else 0
 

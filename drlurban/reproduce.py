@@ -3,26 +3,39 @@
 A sweep is a list of independent jobs (algorithm x scenario x seed), each a training run
 followed by a 50-episode evaluation on seeds that no training or tuning run used (env seeds
 derived from 10000 + the run's seed; training uses the run's seed). A runner executes
-the jobs; the default runs them in a local process pool, one torch thread each. A job's
-files are written into a temporary folder and moved into place only when it is complete,
-so a half-written job is never read as finished, and finished jobs are skipped when the
-sweep is started again; an interrupted training resumes from its last checkpoint.
+the jobs, one torch thread each: by default in local processes (`LocalRunner`), or as Ray
+tasks on a cluster (`--backend ray`, drlurban.ray_backend); both publish the same files.
+A job's files are written into a staging folder and moved into place when complete, its
+summary last, so a half-written job is never read as finished, and finished jobs are
+skipped when the sweep is started again. An interrupted training resumes from its last
+checkpoint; a run that fails, or whose process dies, is reported with its log and tried
+once more.
 
 Results of a job `<algo>-<scenario>-s<seed>` under the results folder:
 `progress.csv` (the learning curve), `episodes.csv` (one row per evaluation episode),
 `summary.json` (return, success at each checkpoint, termination causes, wall-clock, steps,
-the command) and `model.pt` (the agent's weights). Runs in progress live under
-`runs/reproduce/`.
+the command), `model.pt` (the agent's weights) and `config.json` (the training settings).
+Runs in progress live under `runs/reproduce/`: the run folder `<name>/` (checkpoints) and
+its log `<name>.log` (each attempt, a line per evaluation, the error that stopped it).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
+import multiprocessing
+import multiprocessing.connection
 import os
+import re
 import shutil
+import signal
+import socket
 import sys
+import tempfile
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import traceback
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -70,78 +83,304 @@ def plan(quick: bool = False, seeds: int = 3) -> list[Job]:
     return jobs
 
 
-def run_job(job: Job, results: Path, work: Path, threads: int = 1, progress: bool = False) -> dict:
+ATTEMPTS = 2  # a run that fails, or whose worker dies, is tried once more
+LOG_TAIL = 15  # lines of a failed run's log in its report
+ATTEMPT_LINE = re.compile(r" attempt \d+ of \d+ on ")  # the first line of each attempt in a run's log
+SUMMARY_STAGED = "summary.json.partial"  # a staged summary.json's name until the job is in place
+
+
+def published(job: Job, results: Path) -> dict | None:
+    """The summary of `job` if it is published under `results` with the same budget."""
+    path = Path(results) / job.name / "summary.json"
+    if path.is_file():
+        summary = json.loads(path.read_text())
+        if summary["job"]["steps"] == job.steps:
+            return summary
+    return None
+
+
+def run_job(job: Job, results: Path, work: Path, threads: int = 1, progress: bool = False, report=None) -> dict:
     """Train, evaluate and publish one job; returns its summary.
 
     A job already published with the same budget is skipped; one published with another
     budget is trained on (from its checkpoint, if the run folder is still there) and
     replaced once the new results are complete.
     """
+    summary = published(job, results)
+    if summary is not None:
+        return summary
+    return publish(job.name, train_and_evaluate(job, work, threads=threads, progress=progress, report=report), results)
+
+
+def train_and_evaluate(job: Job, work: Path, *, command: str | None = None, attempt: int = 1, threads: int = 1,
+                       progress: bool = False, report=None) -> dict[str, bytes]:
+    """Trains `job` in `work/<name>` (resuming from its checkpoint), evaluates it and returns
+    its result files, name -> contents, for `publish`. Each step is a line of the run's log
+    `work/<name>.log` (the full error too, if it fails), also passed to `report`.
+    `command`: the one recorded in the summary (default: this process's)."""
     import torch
 
     from drlurban.agents.loop import evaluate, train
 
-    final = Path(results) / job.name
-    if (final / "summary.json").is_file():
-        published = json.loads((final / "summary.json").read_text())
-        if published["job"]["steps"] == job.steps:
-            return published
-    torch.set_num_threads(threads)
     run_dir = Path(work) / job.name
-    env_kwargs = {"scenario": job.scenario, "observation": job.obs,
-                  "action_type": "discrete" if job.algo == "ddqn" else "continuous"}
-    if job.env_config:
-        env_kwargs["config"] = job.env_config
-    start = time.time()
-    resume = (run_dir / "checkpoint.pt").is_file()
-    train(job.algo, "drlurban/Roundabout-v0", steps=job.steps, seed=job.seed, run_dir=run_dir,
-          env_kwargs=env_kwargs, config=job.overrides or None, eval_every=job.eval_every,
-          eval_steps=job.eval_steps, resume=resume, progress=progress)
-    train_seconds = time.time() - start
-    staging = Path(results) / f".{job.name}.partial"
+    log = RunLog(log_path(job, work), report)
+    log.write(f"attempt {attempt} of {ATTEMPTS} on {socket.gethostname()} (pid {os.getpid()})")  # see ATTEMPT_LINE
+    try:
+        torch.set_num_threads(threads)
+        env_kwargs = {"scenario": job.scenario, "observation": job.obs,
+                      "action_type": "discrete" if job.algo == "ddqn" else "continuous"}
+        if job.env_config:
+            env_kwargs["config"] = job.env_config
+        start = time.time()
+        trained = _trained_steps(run_dir)
+        if trained < job.steps:  # a run trained to its budget (stopped while evaluating) is only evaluated
+            if trained:
+                log.write(f"resuming from the checkpoint at step {trained}")
+            with ProgressLines(run_dir / "progress.csv", job.steps, log):
+                train(job.algo, "drlurban/Roundabout-v0", steps=job.steps, seed=job.seed, run_dir=run_dir,
+                      env_kwargs=env_kwargs, config=job.overrides or None, eval_every=job.eval_every,
+                      eval_steps=job.eval_steps, resume=trained > 0, overwrite=trained == 0, progress=progress)
+        train_seconds = time.time() - start
+        log.write(f"evaluating {job.episodes} episodes")
+        evaluation_seed = EVALUATION_SEED_OFFSET + job.seed
+        with tempfile.TemporaryDirectory() as tmp:
+            outcome = evaluate(run_dir, episodes=job.episodes, seed=evaluation_seed, csv_path=Path(tmp) / "episodes.csv")
+            files = {"episodes.csv": (Path(tmp) / "episodes.csv").read_bytes()}
+        for name in ("progress.csv", "model.pt", "config.json"):
+            files[name] = (run_dir / name).read_bytes()
+        summary = {k: v for k, v in outcome.items() if k != "per_episode"}
+        summary.update({
+            "job": asdict(job),
+            "evaluation_seed": evaluation_seed,
+            "train_seconds_this_session": round(train_seconds, 1),
+            "command": command if command is not None else command_line(),
+        })
+        files["summary.json"] = (json.dumps(summary, indent=2) + "\n").encode()
+        log.write(f"done: return {summary['return_mean']:.2f}, goal reached in {_share(summary, 'goal')}")
+        return files
+    except Exception as error:
+        log.write(f"failed: {error!r}", traceback.format_exc())
+        raise
+
+
+def publish(name: str, files: dict[str, bytes], results: Path) -> dict:
+    """Writes a job's result files to `results/<name>` and returns its summary.
+
+    A job counts as finished when its folder holds `summary.json` (the table and the
+    skipping of finished jobs go by it). The files are written into a staging folder that
+    replaces the published one in one rename; summary.json is renamed in last, so an
+    interrupted publication is never read as finished.
+    """
+    results = Path(results)
+    final, staging = results / name, results / f".{name}.partial"
     if staging.exists():
         shutil.rmtree(staging)
     staging.mkdir(parents=True)
-    evaluation_seed = EVALUATION_SEED_OFFSET + job.seed
-    outcome = evaluate(run_dir, episodes=job.episodes, seed=evaluation_seed, csv_path=staging / "episodes.csv")
-    for name in ("progress.csv", "model.pt", "config.json"):
-        shutil.copy2(run_dir / name, staging / name)
-    summary = {k: v for k, v in outcome.items() if k != "per_episode"}
-    summary.update({
-        "job": asdict(job),
-        "evaluation_seed": evaluation_seed,
-        "train_seconds_this_session": round(train_seconds, 1),
-        "command": "python -m drlurban " + " ".join(sys.argv[1:]) if sys.argv else None,
-    })
-    (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    for filename, data in files.items():
+        (staging / (SUMMARY_STAGED if filename == "summary.json" else filename)).write_bytes(data)
     if final.exists():
         shutil.rmtree(final)
     os.replace(staging, final)
-    return summary
+    os.replace(final / SUMMARY_STAGED, final / "summary.json")
+    return json.loads(files["summary.json"])
+
+
+def log_path(job: Job, work: Path) -> Path:
+    """A run's log, beside its run folder (which the training loop owns)."""
+    return Path(work) / f"{job.name}.log"
+
+
+class RunLog:
+    """Appends time-stamped lines to a run's log and passes each (without the details) to
+    `report` (print, or a message to the sweep's driver)."""
+
+    def __init__(self, path: Path, report=None):
+        self.path, self.report, self.lock = Path(path), report, threading.Lock()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+
+    def write(self, line: str, details: str = "") -> None:
+        with self.lock:
+            with open(self.path, "a") as f:
+                f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {line}\n{details}")
+            if self.report is not None:
+                self.report(line)
+
+
+def log_tail(path: Path, lines: int = LOG_TAIL) -> list[str]:
+    """The last lines of a run's log since its latest attempt began (none without a log)."""
+    path = Path(path)
+    text = path.read_text().splitlines() if path.is_file() else []
+    starts = [i for i, line in enumerate(text) if ATTEMPT_LINE.search(line)]
+    return text[starts[-1] if starts else 0:][-lines:]
+
+
+def failure_reason(tail: list[str]) -> str | None:
+    """The error a run's log ends with ("failed: ..."), if any."""
+    found = [line.split(" failed: ", 1)[1] for line in tail if " failed: " in line]
+    return found[-1] if found else None
+
+
+class ProgressLines:
+    """While a run trains, a thread writes one log line for each new row of its
+    progress.csv (the training loop writes a row at every evaluation)."""
+
+    def __init__(self, csv_path: Path, steps: int, log: RunLog, period: float = 1.0):
+        self.csv_path, self.steps, self.log, self.period = Path(csv_path), steps, log, period
+        self.stopped = threading.Event()
+        self.last = max((int(r["step"]) for r in self._rows()), default=0)  # rows of a resumed run
+
+    def _rows(self) -> list[dict]:
+        try:
+            text = self.csv_path.read_text()
+        except FileNotFoundError:
+            return []
+        complete = text[: text.rfind("\n") + 1]  # a row being written is read next time
+        return [r for r in csv.DictReader(io.StringIO(complete)) if r.get("step")]
+
+    def poll(self) -> None:
+        for row in self._rows():
+            step = int(row["step"])
+            if step > self.last:
+                self.last = step
+                goal = row.get("reach_goal")
+                self.log.write(f"step {step}/{self.steps}: eval return {float(row['eval_return_mean']):.2f}"
+                               + (f", goal reached in {float(goal):.0%}" if goal else ""))
+
+    def _watch(self) -> None:
+        while not self.stopped.wait(self.period):
+            self.poll()
+
+    def __enter__(self):
+        self.thread = threading.Thread(target=self._watch, daemon=True)
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stopped.set()
+        self.thread.join()
+        self.poll()
+
+
+def _trained_steps(run_dir: Path) -> int:
+    """The step of a run folder's checkpoint (0 without one)."""
+    if not (run_dir / "checkpoint.pt").is_file():
+        return 0
+    import torch
+
+    return int(torch.load(run_dir / "checkpoint.pt", weights_only=False)["step"])
+
+
+def _share(summary: dict, checkpoint: str) -> str:
+    reach = summary.get("reach") or {}
+    return f"{reach[checkpoint]:.0%}" if checkpoint in reach else "n/a"
+
+
+def command_line() -> str | None:
+    return "python -m drlurban " + " ".join(sys.argv[1:]) if sys.argv else None
+
+
+class RunFailed(Exception):
+    """A run that failed or whose worker died: its name, the attempt, why, and its log."""
+
+    def __init__(self, name: str, attempt: int, reason: str, log: str, tail: list[str]):
+        super().__init__(name, attempt, reason, log, tail)
+        self.name, self.attempt, self.reason, self.log, self.tail = name, attempt, reason, log, tail
+
+    def __str__(self) -> str:
+        then = "trying it once more" if self.attempt < ATTEMPTS else "giving up"
+        lines = [f"FAILED {self.name} (attempt {self.attempt} of {ATTEMPTS}; {then}): {self.reason}",
+                 f"  log {self.log}" + (", last lines:" if self.tail else " (empty)")]
+        return "\n".join(lines + ["    " + line for line in self.tail])
+
+
+def split_published(jobs: list[Job], results: Path) -> tuple[dict[str, dict], list[Job]]:
+    """The summaries of the jobs already published (each announced) and the jobs to run."""
+    done, todo = {}, []
+    for job in jobs:
+        summary = published(job, results)
+        if summary is None:
+            todo.append(job)
+        else:
+            done[job.name] = summary
+            print(f"{job.name}: already finished in {Path(results) / job.name}", flush=True)
+    return done, todo
 
 
 class LocalRunner:
-    """Runs jobs in a local process pool (`workers` processes, one torch thread each)."""
+    """Runs jobs in local processes (`workers` at a time, one torch thread each), one
+    process a job, so that a process that dies is known by its job: its failure is reported
+    with the job's log, and the job is tried once more, resuming from its checkpoint."""
 
     def __init__(self, workers: int = 2):
         self.workers = workers
 
     def run(self, jobs: list[Job], results: Path, work: Path) -> dict[str, dict | Exception]:
-        outcomes: dict[str, dict | Exception] = {}
-        with ProcessPoolExecutor(max_workers=self.workers) as pool:
-            futures = {pool.submit(run_job, job, results, work): job for job in jobs}
-            for future in as_completed(futures):
-                job = futures[future]
-                try:
-                    outcomes[job.name] = future.result()
-                    print(f"finished {job.name}", flush=True)
-                except Exception as error:  # reported with its job, the others go on
-                    outcomes[job.name] = error
-                    print(f"FAILED {job.name}: {error!r}", flush=True)
+        results, work = Path(results), Path(work)
+        outcomes: dict[str, dict | Exception]
+        outcomes, todo = split_published(jobs, results)
+        waiting = [(job, 1) for job in todo]
+        running: dict = {}  # process -> (job, attempt)
+        try:
+            while waiting or running:
+                while waiting and len(running) < self.workers:
+                    job, attempt = waiting.pop(0)
+                    process = multiprocessing.Process(target=_local_job, args=(job, results, work, attempt),
+                                                      name=job.name, daemon=True)
+                    process.start()
+                    running[process] = (job, attempt)
+                multiprocessing.connection.wait([p.sentinel for p in running])
+                for process in [p for p in running if p.exitcode is not None]:
+                    job, attempt = running.pop(process)
+                    summary = published(job, results) if process.exitcode == 0 else None
+                    if summary is not None:
+                        outcomes[job.name] = summary
+                        print(f"{job.name}: published in {results / job.name}", flush=True)
+                        continue
+                    tail = log_tail(log_path(job, work))
+                    if process.exitcode < 0:
+                        reason = f"its process was killed (signal {signal.Signals(-process.exitcode).name})"
+                    else:
+                        reason = failure_reason(tail) or f"its process ended with exit code {process.exitcode}"
+                    failure = RunFailed(job.name, attempt, reason, str(log_path(job, work)), tail)
+                    print(failure, flush=True)
+                    if attempt < ATTEMPTS:
+                        waiting.append((job, attempt + 1))
+                    else:
+                        outcomes[job.name] = failure
+        finally:
+            for process in running:
+                process.terminate()
         return outcomes
 
 
-RUNNERS = {"local": LocalRunner}
+def _local_job(job: Job, results: Path, work: Path, attempt: int) -> None:
+    def report(line: str) -> None:
+        print(f"{job.name}: {line}", flush=True)
+
+    try:
+        publish(job.name, train_and_evaluate(job, work, attempt=attempt, report=report), results)
+    except Exception:  # in the run's log; the runner reports it
+        sys.exit(1)
+
+
+BACKENDS = ("local", "ray")
+
+
+def make_runner(backend: str = "local", workers: int = 2, address: str | None = None):
+    """The runner of the command lines: "local" (`workers` local processes) or "ray"
+    (Ray tasks on the cluster at `address`, or on a local Ray instance of `workers` CPUs)."""
+    if backend == "local":
+        if address:
+            raise SystemExit("--address is for --backend ray")
+        return LocalRunner(workers)
+    if backend == "ray":
+        from drlurban.ray_backend import RayRunner
+
+        try:
+            return RayRunner(workers, address)
+        except ImportError as error:
+            raise SystemExit(str(error)) from error
+    raise SystemExit(f"unknown backend {backend!r}; accepted: {list(BACKENDS)}")
 
 
 def add_parsers(commands) -> None:
@@ -150,8 +389,7 @@ def add_parsers(commands) -> None:
     p.add_argument("--seeds", type=int, default=3, help="seeds per algorithm on dense traffic (default 3)")
     p.add_argument("--steps", type=int, default=None, help="decisions per run instead of the plan's (200k; 2k with --quick)")
     p.add_argument("--only", default=None, help="comma-separated job names or algorithms to run (default: all)")
-    p.add_argument("--backend", default="local", help=f"runner (default local; accepted: {sorted(RUNNERS)})")
-    p.add_argument("--workers", type=int, default=2, help="local processes (default 2)")
+    add_backend_arguments(p)
     p.add_argument("--results", type=Path, default=None, help="default data/results (runs/quick-results with --quick)")
     p.add_argument("--work", type=Path, default=Path("runs/reproduce"), help="runs in progress (default runs/reproduce)")
     p.set_defaults(func=_reproduce)
@@ -162,9 +400,20 @@ def add_parsers(commands) -> None:
     p.set_defaults(func=_table)
 
 
+def add_backend_arguments(p) -> None:
+    """--backend, --workers and --address, shared by `reproduce` and `ablate`."""
+    p.add_argument("--backend", default="local", choices=BACKENDS,
+                   help="local: processes on this machine (default); ray: Ray tasks on a cluster (pip install -e .[ray])")
+    p.add_argument("--workers", type=int, default=2,
+                   help="runs at a time on this machine (default 2): local processes, or the CPUs of the Ray instance "
+                        "started for the sweep when no --address is given")
+    p.add_argument("--address", default=None,
+                   help="with --backend ray: the cluster to use, e.g. HEAD:6379, or auto for the one `ray start` "
+                        "started on this machine (default: a new local Ray instance)")
+
+
 def _reproduce(args) -> int:
-    if args.backend not in RUNNERS:
-        raise SystemExit(f"unknown backend {args.backend!r}; accepted: {sorted(RUNNERS)}")
+    runner = make_runner(args.backend, args.workers, args.address)
     jobs = plan(quick=args.quick, seeds=args.seeds)
     if args.steps is not None:
         if args.steps < 1:
@@ -177,7 +426,7 @@ def _reproduce(args) -> int:
             raise SystemExit(f"--only {args.only!r} matches no job; jobs: {[j.name for j in plan(args.quick, args.seeds)]}")
     results = args.results or (Path("runs/quick-results") if args.quick else Path("data/results"))
     work = args.work / ("quick" if args.quick else "full")
-    outcomes = RUNNERS[args.backend](workers=args.workers).run(jobs, results, work)
+    outcomes = runner.run(jobs, results, work)
     failed = [name for name, outcome in outcomes.items() if isinstance(outcome, Exception)]
     _print_table(results, "dense")
     return 1 if failed else 0

@@ -1,13 +1,16 @@
 """The reproduction's runner and its success table."""
 
 import json
+import sys
 from dataclasses import replace
 
 import numpy as np
 import pandas as pd
 import pytest
+from sweeps import KillAtFirstCheckpoint, assert_same_results, tiny_job
 
-from drlurban.reproduce import Job, LocalRunner, plan, run_job
+from drlurban.__main__ import main
+from drlurban.reproduce import LocalRunner, RunFailed, make_runner, plan, run_job
 from drlurban.results_table import bootstrap_mean, format_table, load_runs, success_table, wilson
 
 
@@ -58,8 +61,7 @@ def test_plan_covers_the_paper_experiments():
 
 
 def test_run_job_publishes_complete_results_and_skips_finished_ones(tmp_path):
-    job = Job("sac", "empty", 0, steps=300, observation="kinematic", eval_every=150, eval_steps=60, episodes=2,
-              overrides={"learning_starts": 100, "batch_size": 32})
+    job = tiny_job()
     results, work = tmp_path / "results", tmp_path / "work"
     summary = run_job(job, results, work)
     folder = results / job.name
@@ -77,3 +79,31 @@ def test_run_job_publishes_complete_results_and_skips_finished_ones(tmp_path):
     extended = run_job(longer, results, work)
     assert extended["job"]["steps"] == 400
     assert int(pd.read_csv(folder / "progress.csv")["step"].iloc[-1]) == 400
+
+
+def test_a_killed_local_run_is_reported_and_resumed_and_a_failing_one_tried_once_more(tmp_path, capfd):
+    job, bad = tiny_job(), tiny_job(seed=1, overrides={"no_such_setting": 1})
+    run_job(job, tmp_path / "uninterrupted", tmp_path / "work-uninterrupted")
+    killer = KillAtFirstCheckpoint(job, tmp_path / "work")
+    killer.start()
+    outcomes = LocalRunner(workers=2).run([job, bad], tmp_path / "results", tmp_path / "work")
+    killer.join()
+    assert killer.killed is not None
+    printed = capfd.readouterr().out  # the processes' lines too
+    assert f"FAILED {job.name} (attempt 1 of 2; trying it once more): its process was killed (signal SIGKILL)" in printed
+    assert f"{job.name}: resuming from the checkpoint at step 150" in printed
+    assert_same_results(tmp_path / "uninterrupted" / job.name, tmp_path / "results" / job.name)
+    failure = outcomes[bad.name]
+    assert isinstance(failure, RunFailed) and failure.attempt == 2 and "no_such_setting" in failure.reason
+    assert f"FAILED {bad.name} (attempt 2 of 2; giving up)" in printed and "Traceback" in printed
+    assert not (tmp_path / "results" / bad.name).exists()
+
+
+def test_the_ray_backend_without_ray_says_how_to_install_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if not installed
+    with pytest.raises(SystemExit, match=r"pip install -e '\.\[ray\]'"):
+        make_runner("ray")
+    with pytest.raises(SystemExit, match="pip install"):
+        main(["reproduce", "--backend", "ray", "--quick"])
+    with pytest.raises(SystemExit, match="--address is for --backend ray"):
+        main(["ablate", "--address", "localhost:6379"])
