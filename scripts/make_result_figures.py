@@ -1,0 +1,65 @@
+"""Make the README's result figures from the shipped results.
+
+    python scripts/make_result_figures.py
+
+docs/success_table.png: ours beside the paper's Table I (data/results, dense traffic);
+docs/learning_curves.png: the evaluation return of each algorithm over training, as the paper
+draws it (data/results; dashed: data/checkpoint_returns.json);
+docs/ablations.png: each comparison of data/ablations.
+Nothing is trained or evaluated here: the figures draw the shipped files.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from drlurban import plots  # noqa: E402
+from drlurban.ablations import COMPARISONS, summary_table  # noqa: E402
+from drlurban.results_table import load_runs, success_table  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+
+
+def main() -> None:
+    results = ROOT / "data" / "results"
+    table = success_table(load_runs(results), "dense")
+    algos = list(dict.fromkeys(table["algo"]))
+    fig, axes = plt.subplots(1, len(algos), figsize=(4.5 * len(algos), 3.6), squeeze=False)
+    plots.success_bars(table, axes)
+    fig.suptitle("Share of evaluation episodes reaching each checkpoint, dense traffic (95 % intervals)")
+    fig.tight_layout()
+    fig.savefig(DOCS / "success_table.png", dpi=80)
+
+    marks = json.loads((ROOT / "data" / "checkpoint_returns.json").read_text())["dense"]
+    folders: dict[str, list[Path]] = {}
+    for summary in sorted(results.glob("*-dense-s*/summary.json")):
+        folders.setdefault(summary.parent.name.split("-")[0].upper(), []).append(summary.parent)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    plots.learning_curves(folders, ax, marks)
+    ax.set_title("Evaluation return during training, dense traffic (shaded: half a standard deviation)")
+    fig.tight_layout()
+    fig.savefig(DOCS / "learning_curves.png", dpi=80)
+
+    ablations = summary_table(ROOT / "data" / "ablations")
+    if not ablations.empty:
+        comparisons = list(dict.fromkeys(ablations["comparison"]))
+        fig, axes = plt.subplots(len(comparisons), 1, figsize=(9, 2.4 * len(comparisons)), squeeze=False)
+        plots.ablation_bars(ablations, axes, {c: q for c, (q, _) in COMPARISONS.items()})
+        fig.tight_layout()
+        fig.savefig(DOCS / "ablations.png", dpi=80)
+    print("wrote", ", ".join(str(p.relative_to(ROOT)) for p in sorted(DOCS.glob("*.png"))))
+
+
+if __name__ == "__main__":
+    main()
