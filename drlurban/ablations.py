@@ -164,7 +164,7 @@ def format_summary(table: pd.DataFrame) -> str:
     for comparison, group in table.groupby("comparison", sort=False):
         out += [f"### {comparison}: {COMPARISONS[comparison][0]}", "",
                 "| variant | seeds | decisions | " + " | ".join(CHECKPOINTS) + " | return | collisions (rear-end) | off route | time limit |",
-                "|---" * (8 + len(CHECKPOINTS)) + "|"]
+                "|---" * (7 + len(CHECKPOINTS)) + "|"]
         for _, r in group.iterrows():
             cells = [f"{r[n]:.0%} [{r[n + '_low']:.0%}, {r[n + '_high']:.0%}]" for n in CHECKPOINTS]
             label = r["variant"] + (" (paper)" if r["paper_setting"] else "")

@@ -95,3 +95,5 @@ def test_summary_pairs_each_variant_with_the_paper_setting(tmp_path):
     assert set(table.comparison) == {"off_route_shape", "speed_fold", "steering_penalty", "frame_skip", "velocity"}
     text = format_summary(table)
     assert "### frame_skip" in text and "| sac-base (paper) | 2 | 20,000 | 100% [100%, 100%]" in text
+    header, rule = text.splitlines()[2:4]
+    assert header.count("|") == rule.count("|")  # a well-formed markdown table
