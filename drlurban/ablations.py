@@ -163,14 +163,15 @@ def format_summary(table: pd.DataFrame) -> str:
     out = []
     for comparison, group in table.groupby("comparison", sort=False):
         out += [f"### {comparison}: {COMPARISONS[comparison][0]}", "",
-                "| variant | seeds | decisions | " + " | ".join(CHECKPOINTS) + " | return | collisions (rear-end) | off route | time limit |",
-                "|---" * (7 + len(CHECKPOINTS)) + "|"]
+                "| variant | seeds | decisions | " + " | ".join(CHECKPOINTS) + " | return | collisions (rear-end) | off road | off route | time limit |",
+                "|---" * (8 + len(CHECKPOINTS)) + "|"]
         for _, r in group.iterrows():
             cells = [f"{r[n]:.0%} [{r[n + '_low']:.0%}, {r[n + '_high']:.0%}]" for n in CHECKPOINTS]
             label = r["variant"] + (" (paper)" if r["paper_setting"] else "")
             steps = ", ".join(f"{s:,}" for s in r["steps"])
             out.append(f"| {label} | {r['seeds']} | {steps} | " + " | ".join(cells)
-                       + f" | {r['return_mean']:.0f} | {r['ended_collision']} ({r['rear_end']}) | {r['ended_off_route']} | {r['ended_time_limit']} |")
+                       + f" | {r['return_mean']:.0f} | {r['ended_collision']} ({r['rear_end']}) | {r['ended_off_road']} | {r['ended_off_route']}"
+                       f" | {r['ended_time_limit']} |")
         out.append("")
     return "\n".join(out)
 
