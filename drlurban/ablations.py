@@ -116,7 +116,7 @@ def missing_inputs(jobs: list[Job]) -> list[str]:
 # -- the summary ------------------------------------------------------------------------
 def summary_table(results: Path = RESULTS) -> pd.DataFrame:
     """One row per comparison and variant that has finished seeds (see the module's docstring)."""
-    from drlurban.results_table import bootstrap_mean, load_runs, wilson
+    from drlurban.results_table import checkpoint_share, load_runs
 
     by_variant: dict[str, list[dict]] = {}
     for run in load_runs(results):
@@ -132,12 +132,8 @@ def summary_table(results: Path = RESULTS) -> pd.DataFrame:
                    "seeds": len(runs), "steps": sorted({r["summary"]["job"]["steps"] for r in runs}),
                    "episodes": int(sum(len(r["checkpoints"]) for r in runs))}
             for k, name in enumerate(CHECKPOINTS, start=1):
-                shares = [float(np.mean(r["checkpoints"] >= k)) for r in runs]
-                if len(runs) == 1:
-                    lo, hi = wilson(int(np.sum(runs[0]["checkpoints"] >= k)), len(runs[0]["checkpoints"]))
-                else:
-                    lo, hi = bootstrap_mean(shares)
-                row.update({name: float(np.mean(shares)), f"{name}_low": lo, f"{name}_high": hi})
+                share, lo, hi = checkpoint_share([r["checkpoints"] for r in runs], k)
+                row.update({name: share, f"{name}_low": lo, f"{name}_high": hi})
             row["return_mean"] = float(np.mean([r["summary"]["return_mean"] for r in runs]))
             causes: dict[str, int] = {}
             kinds: dict[str, int] = {}

@@ -43,6 +43,18 @@ def bootstrap_mean(values, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) 
     return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
 
 
+def checkpoint_share(seeds: list[np.ndarray], k: int) -> tuple[float, float, float]:
+    """The mean over seeds of the share of episodes reaching checkpoint k (1..5), each seed
+    an array of the checkpoint each episode reached, and its 95 % interval: the bootstrap
+    over seeds, or with one seed its Wilson interval."""
+    shares = [float(np.mean(c >= k)) for c in seeds]
+    if len(seeds) == 1:
+        lo, hi = wilson(int(np.sum(seeds[0] >= k)), len(seeds[0]))
+    else:
+        lo, hi = bootstrap_mean(shares)
+    return float(np.mean(shares)), lo, hi
+
+
 def load_runs(results: Path) -> list[dict]:
     """One entry per finished job: its summary and its per-episode checkpoints."""
     runs = []
@@ -63,13 +75,9 @@ def success_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
             by_algo.setdefault(job["algo"], []).append(run["checkpoints"])
     for algo, seeds in sorted(by_algo.items()):
         for k, name in enumerate(CHECKPOINTS, start=1):
-            shares = [float(np.mean(c >= k)) for c in seeds]
-            if len(seeds) == 1:
-                lo, hi = wilson(int(np.sum(seeds[0] >= k)), len(seeds[0]))
-            else:
-                lo, hi = bootstrap_mean(shares)
+            share, lo, hi = checkpoint_share(seeds, k)
             rows.append({
-                "algo": algo.upper(), "checkpoint": name, "share": float(np.mean(shares)),
+                "algo": algo.upper(), "checkpoint": name, "share": share,
                 "low": lo, "high": hi, "seeds": len(seeds), "episodes": int(sum(len(c) for c in seeds)),
                 "paper": PAPER_TABLE.get(algo.upper(), {}).get(name, np.nan) / 100.0,
             })
