@@ -23,15 +23,15 @@ def success_bars(table: pd.DataFrame, axes) -> None:
     """One panel per algorithm of `results_table.success_table`: ours (95 % interval) and
     the paper's share at each checkpoint."""
     x = np.arange(len(CHECKPOINTS))
-    for ax, algo in zip(np.ravel(axes), dict.fromkeys(table["algo"])):
-        rows = table[table.algo == algo].set_index("checkpoint").loc[list(CHECKPOINTS)]
+    for ax, label in zip(np.ravel(axes), dict.fromkeys(table["label"])):
+        rows = table[table.label == label].set_index("checkpoint").loc[list(CHECKPOINTS)]
         seeds = int(rows["seeds"].iloc[0])
         ax.bar(x - 0.2, rows["share"], 0.4, yerr=_error_bars(rows["share"], rows["low"], rows["high"]), capsize=3,
                label=f"ours ({seeds} seed{'s' if seeds > 1 else ''})")
         ax.bar(x + 0.2, rows["paper"], 0.4, label="paper")
         ax.set_xticks(x, CHECKPOINTS, rotation=30)
         ax.set_ylim(0, 1)
-        ax.set_title(algo)
+        ax.set_title(label if pd.isna(rows["decisions"].iloc[0]) else f"{label}, {int(rows['decisions'].iloc[0]):,} decisions")
         ax.legend(fontsize=8)
     np.ravel(axes)[0].set_ylabel("share of evaluation episodes")
 

@@ -56,30 +56,56 @@ def checkpoint_share(seeds: list[np.ndarray], k: int) -> tuple[float, float, flo
 
 
 def load_runs(results: Path) -> list[dict]:
-    """One entry per finished job: its summary and its per-episode checkpoints."""
+    """One entry per finished job: its summary, its folder and its per-episode checkpoints."""
     runs = []
     for summary_path in sorted(Path(results).glob("*/summary.json")):
         summary = json.loads(summary_path.read_text())
         episodes = pd.read_csv(summary_path.parent / "episodes.csv")
-        runs.append({"summary": summary, "checkpoints": episodes["checkpoint"].to_numpy(dtype=int)})
+        runs.append({"summary": summary, "folder": summary_path.parent,
+                     "checkpoints": episodes["checkpoint"].to_numpy(dtype=int)})
     return runs
 
 
-def success_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
-    """Rows: checkpoints; per algorithm: mean share, interval bounds, seeds, episodes."""
-    rows = []
-    by_algo: dict[str, list[np.ndarray]] = {}
+def _groups(runs: list[dict], scenario: str) -> dict[str, list[dict]]:
+    """The runs of `scenario` by label: the algorithm's name, followed by the budget when
+    the algorithm was trained for more than one ("SAC 40k", "SAC 100k"), in order."""
+    by_budget: dict[tuple[str, int], list[dict]] = {}
     for run in runs:
         job = run["summary"]["job"]
         if job["scenario"] == scenario:
-            by_algo.setdefault(job["algo"], []).append(run["checkpoints"])
-    for algo, seeds in sorted(by_algo.items()):
+            by_budget.setdefault((job["algo"], job.get("steps") or 0), []).append(run)
+    budgets = {}
+    for algo, _ in by_budget:
+        budgets[algo] = budgets.get(algo, 0) + 1
+    return {algo.upper() if budgets[algo] == 1 or not steps else f"{algo.upper()} {_decisions(steps)}": group
+            for (algo, steps), group in sorted(by_budget.items())}
+
+
+def curve_folders(runs: list[dict], scenario: str = "dense") -> dict[str, list[Path]]:
+    """The run folders of `scenario` under the table's labels, for `plots.learning_curves`."""
+    return {label: [run["folder"] for run in group] for label, group in _groups(runs, scenario).items()}
+
+
+def _decisions(steps) -> str:
+    return f"{steps // 1000}k" if steps % 1000 == 0 else f"{steps:,}"
+
+
+def success_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
+    """Rows: checkpoints; per algorithm and training budget: mean share, interval bounds,
+    seeds, episodes, decisions (the budget; None where a summary does not say). Runs of
+    one algorithm trained for different budgets are never pooled: each budget gets its own
+    `label` ("SAC 40k", "SAC 100k"); an algorithm with a single budget is labelled by its
+    name alone."""
+    rows = []
+    for label, group in _groups(runs, scenario).items():
+        job = group[0]["summary"]["job"]
+        algo, seeds = job["algo"].upper(), [run["checkpoints"] for run in group]
         for k, name in enumerate(CHECKPOINTS, start=1):
             share, lo, hi = checkpoint_share(seeds, k)
             rows.append({
-                "algo": algo.upper(), "checkpoint": name, "share": share,
+                "algo": algo, "label": label, "decisions": job.get("steps"), "checkpoint": name, "share": share,
                 "low": lo, "high": hi, "seeds": len(seeds), "episodes": int(sum(len(c) for c in seeds)),
-                "paper": PAPER_TABLE.get(algo.upper(), {}).get(name, np.nan) / 100.0,
+                "paper": PAPER_TABLE.get(algo, {}).get(name, np.nan) / 100.0,
             })
     return pd.DataFrame(rows)
 
@@ -88,16 +114,20 @@ def format_table(table: pd.DataFrame) -> str:
     """Markdown: one row per checkpoint, per algorithm "ours [95 % interval] | paper"."""
     if table.empty:
         return "(no finished runs)"
-    algos = list(dict.fromkeys(table["algo"]))
-    header = "| checkpoint | " + " | ".join(f"{a} ours [95% CI] | {a} paper" for a in algos) + " |"
-    lines = [header, "|" + "---|" * (1 + 2 * len(algos))]
+    labels = list(dict.fromkeys(table["label"]))
+    header = "| checkpoint | " + " | ".join(f"{a} ours [95% CI] | {a} paper" for a in labels) + " |"
+    lines = [header, "|" + "---|" * (1 + 2 * len(labels))]
     for name in CHECKPOINTS:
         cells = []
-        for algo in algos:
-            row = table[(table.algo == algo) & (table.checkpoint == name)].iloc[0]
+        for label in labels:
+            row = table[(table.label == label) & (table.checkpoint == name)].iloc[0]
             cells.append(f"{row.share:.0%} [{row.low:.0%}, {row.high:.0%}]")
             cells.append("n/a" if np.isnan(row.paper) else f"{row.paper:.0%}")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    seeds = ", ".join(f"{a}: {int(table[table.algo == a].seeds.iloc[0])} seed(s)" for a in algos)
-    lines.append(f"\nSeeds: {seeds}; 50 evaluation episodes per seed unless stated.")
+    runs = []
+    for label in labels:
+        row = table[table.label == label].iloc[0]
+        budget = "" if pd.isna(row.decisions) else f" x {_decisions(int(row.decisions))} decisions"
+        runs.append(f"{row.algo}: {int(row.seeds)} seed(s){budget}")
+    lines.append(f"\nRuns: {'; '.join(runs)}; 50 evaluation episodes per seed unless stated.")
     return "\n".join(lines)

@@ -25,7 +25,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from drlurban import plots  # noqa: E402
 from drlurban.ablations import COMPARISONS, summary_table  # noqa: E402
-from drlurban.results_table import load_runs, success_table  # noqa: E402
+from drlurban.results_table import curve_folders, load_runs, success_table  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -33,20 +33,18 @@ DOCS = ROOT / "docs"
 
 def main() -> None:
     results = ROOT / "data" / "results"
-    table = success_table(load_runs(results), "dense")
-    algos = list(dict.fromkeys(table["algo"]))
-    fig, axes = plt.subplots(1, len(algos), figsize=(4.5 * len(algos), 3.6), squeeze=False)
+    runs = load_runs(results)
+    table = success_table(runs, "dense")
+    labels = list(dict.fromkeys(table["label"]))
+    fig, axes = plt.subplots(1, len(labels), figsize=(4.5 * len(labels), 3.6), squeeze=False)
     plots.success_bars(table, axes)
     fig.suptitle("Share of evaluation episodes reaching each checkpoint, dense traffic (95 % intervals)")
     fig.tight_layout()
     fig.savefig(DOCS / "success_table.png", dpi=80)
 
     marks = json.loads((ROOT / "data" / "checkpoint_returns.json").read_text())["dense"]
-    folders: dict[str, list[Path]] = {}
-    for summary in sorted(results.glob("*-dense-s*/summary.json")):
-        folders.setdefault(summary.parent.name.split("-")[0].upper(), []).append(summary.parent)
     fig, ax = plt.subplots(figsize=(8, 4))
-    plots.learning_curves(folders, ax, marks)
+    plots.learning_curves(curve_folders(runs, "dense"), ax, marks)
     ax.set_title("Evaluation return during training, dense traffic (shaded: half a standard deviation)")
     fig.tight_layout()
     fig.savefig(DOCS / "learning_curves.png", dpi=80)

@@ -11,7 +11,7 @@ from sweeps import KillAtFirstCheckpoint, assert_same_results, tiny_job
 
 from drlurban.__main__ import main
 from drlurban.reproduce import LocalRunner, RunFailed, make_runner, plan, run_job
-from drlurban.results_table import bootstrap_mean, format_table, load_runs, success_table, wilson
+from drlurban.results_table import bootstrap_mean, curve_folders, format_table, load_runs, success_table, wilson
 
 
 def test_wilson_interval_against_known_values():
@@ -28,11 +28,12 @@ def test_bootstrap_over_seeds_brackets_the_mean_and_is_repeatable():
     assert bootstrap_mean([0.4, 0.4]) == (0.4, 0.4)
 
 
-def fake_run(tmp_path, algo, seed, checkpoints, scenario="dense"):
+def fake_run(tmp_path, algo, seed, checkpoints, scenario="dense", steps=None):
     folder = tmp_path / f"{algo}-{scenario}-s{seed}"
     folder.mkdir()
     pd.DataFrame({"checkpoint": checkpoints}).to_csv(folder / "episodes.csv", index=False)
-    (folder / "summary.json").write_text(json.dumps({"job": {"algo": algo, "scenario": scenario, "seed": seed}}))
+    job = {"algo": algo, "scenario": scenario, "seed": seed} | ({} if steps is None else {"steps": steps})
+    (folder / "summary.json").write_text(json.dumps({"job": job}))
 
 
 def test_success_table_counts_each_checkpoint_and_sits_beside_the_paper(tmp_path):
@@ -51,6 +52,23 @@ def test_success_table_counts_each_checkpoint_and_sits_beside_the_paper(tmp_path
     assert td3.loc["first_exit", "high"] == pytest.approx(wilson(0, 10)[1])  # one seed: Wilson
     text = format_table(table)
     assert "| goal | 50% [" in text and "58%" in text
+
+
+def test_success_table_never_pools_runs_of_different_budgets(tmp_path):
+    fake_run(tmp_path, "sac", 0, [5] * 10, steps=100_000)
+    fake_run(tmp_path, "sac", 1, [0] * 10, steps=40_000)
+    fake_run(tmp_path, "td3", 0, [1] * 10, steps=40_000)
+    table = success_table(load_runs(tmp_path))
+    goal = table[table.checkpoint == "goal"].set_index("label")
+    assert list(goal.index) == ["SAC 40k", "SAC 100k", "TD3"]
+    assert goal.loc["SAC 100k", "share"] == 1.0 and goal.loc["SAC 40k", "share"] == 0.0
+    assert goal.loc["SAC 100k", "seeds"] == 1 and goal.loc["SAC 100k", "paper"] == 0.58
+    text = format_table(table)
+    assert "| SAC 40k ours [95% CI] | SAC 40k paper | SAC 100k ours" in text
+    assert "SAC: 1 seed(s) x 100k decisions" in text and "TD3: 1 seed(s) x 40k decisions" in text
+    folders = curve_folders(load_runs(tmp_path))
+    assert folders == {"SAC 40k": [tmp_path / "sac-dense-s1"], "SAC 100k": [tmp_path / "sac-dense-s0"],
+                       "TD3": [tmp_path / "td3-dense-s0"]}
 
 
 def test_plan_covers_the_paper_experiments():
