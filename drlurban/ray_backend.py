@@ -18,8 +18,8 @@ from __future__ import annotations
 import collections
 from pathlib import Path
 
-from drlurban.reproduce import (ATTEMPTS, LOG_TAIL, Job, RunFailed, command_line, log_path, log_tail, publish,
-                                split_published, train_and_evaluate)
+from drlurban.reproduce import ATTEMPTS, Job, RunFailed, command_line, publish, split_published, train_and_evaluate
+from drlurban.run_log import LOG_TAIL, log_path, log_tail
 
 RAY_MISSING = "the ray backend needs Ray: pip install -e '.[ray]' in the project's checkout (its pinned version)"
 
