@@ -316,6 +316,8 @@ def add_parsers(commands) -> None:
     p = commands.add_parser("table", help="print the success-rate table from finished results")
     p.add_argument("--results", type=Path, default=Path("data/results"))
     p.add_argument("--scenario", default="dense", choices=["dense", "empty"])
+    p.add_argument("--failures", action="store_true",
+                   help="also print how each run's evaluation episodes ended and its collisions by kind")
     p.set_defaults(func=_table)
 
 
@@ -353,6 +355,10 @@ def _reproduce(args) -> int:
 
 def _table(args) -> int:
     _print_table(args.results, args.scenario)
+    if args.failures:
+        from drlurban.results_table import failure_table, format_failures, load_runs
+
+        print("\n" + format_failures(failure_table(load_runs(args.results), args.scenario)))
     return 0
 
 

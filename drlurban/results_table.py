@@ -131,3 +131,42 @@ def format_table(table: pd.DataFrame) -> str:
         runs.append(f"{row.algo}: {int(row.seeds)} seed(s){budget}")
     lines.append(f"\nRuns: {'; '.join(runs)}; 50 evaluation episodes per seed unless stated.")
     return "\n".join(lines)
+
+
+TERMINATIONS = ("goal", "collision", "off_route", "off_road", "time_limit")
+COLLISION_KINDS = ("rear_end", "hit_from_behind", "side")
+
+
+def failure_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
+    """The failure analysis: per run of `scenario` (rows "SAC 100k s0", in the table's
+    order), how its evaluation episodes ended (`TERMINATIONS`) and, of the collisions, how
+    many were rear-end (our car ran into one ahead going its way), hit from behind, or at
+    another angle (`COLLISION_KINDS`; the episode's `collision_kind`). Endings of any other
+    cause are counted in "end: other", a column only present when one occurs."""
+    rows = []
+    for label, group in _groups(runs, scenario).items():
+        for run in sorted(group, key=lambda r: r["summary"]["job"]["seed"]):
+            summary = run["summary"]
+            ends, kinds = summary.get("terminations", {}), summary.get("collision_kinds", {})
+            row = {"run": f"{label} s{summary['job']['seed']}", "episodes": len(run["checkpoints"])}
+            row.update({f"end: {t}": int(ends.get(t, 0)) for t in TERMINATIONS})
+            other = sum(int(n) for t, n in ends.items() if t not in TERMINATIONS)
+            if other:
+                row["end: other"] = other
+            row.update({f"collision: {k}": int(kinds.get(k, 0)) for k in COLLISION_KINDS})
+            rows.append(row)
+    failures = pd.DataFrame(rows)
+    if "end: other" in failures:
+        failures["end: other"] = failures["end: other"].fillna(0).astype(int)
+    return failures
+
+
+def format_failures(failures: pd.DataFrame) -> str:
+    """Markdown of `failure_table`."""
+    if failures.empty:
+        return "(no finished runs)"
+    columns = list(failures.columns)
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in failures.itertuples(index=False)]
+    return "\n".join(lines)
+

@@ -11,7 +11,8 @@ from sweeps import KillAtFirstCheckpoint, assert_same_results, tiny_job
 
 from drlurban.__main__ import main
 from drlurban.reproduce import LocalRunner, RunFailed, make_runner, plan, run_job
-from drlurban.results_table import bootstrap_mean, curve_folders, format_table, load_runs, success_table, wilson
+from drlurban.results_table import (bootstrap_mean, curve_folders, failure_table, format_failures, format_table, load_runs,
+                                    success_table, wilson)
 
 
 def test_wilson_interval_against_known_values():
@@ -69,6 +70,22 @@ def test_success_table_never_pools_runs_of_different_budgets(tmp_path):
     folders = curve_folders(load_runs(tmp_path))
     assert folders == {"SAC 40k": [tmp_path / "sac-dense-s1"], "SAC 100k": [tmp_path / "sac-dense-s0"],
                        "TD3": [tmp_path / "td3-dense-s0"]}
+
+
+def test_failure_table_counts_endings_and_collision_kinds_per_run(tmp_path):
+    fake_run(tmp_path, "sac", 1, [5, 2, 1], steps=100_000)
+    fake_run(tmp_path, "sac", 0, [0, 0], steps=100_000)
+    for seed, ends, kinds in [(1, {"goal": 1, "collision": 2}, {"rear_end": 1, "side": 1}),
+                              (0, {"off_road": 1, "stuck": 1}, {})]:
+        path = tmp_path / f"sac-dense-s{seed}" / "summary.json"
+        summary = json.loads(path.read_text()) | {"terminations": ends, "collision_kinds": kinds}
+        path.write_text(json.dumps(summary))
+    failures = failure_table(load_runs(tmp_path)).set_index("run")
+    assert list(failures.index) == ["SAC s0", "SAC s1"]
+    assert failures.loc["SAC s1", "end: collision"] == 2 and failures.loc["SAC s1", "collision: rear_end"] == 1
+    assert failures.loc["SAC s1", "collision: hit_from_behind"] == 0 and failures.loc["SAC s1", "episodes"] == 3
+    assert failures.loc["SAC s0", "end: other"] == 1 and failures.loc["SAC s1", "end: other"] == 0
+    assert format_failures(failures.reset_index()).splitlines()[2].startswith("| SAC s0 | 2 | 0 | 0 | 0 | 1 |")
 
 
 def test_plan_covers_the_paper_experiments():
