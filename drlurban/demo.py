@@ -44,7 +44,18 @@ def resolve_driver(driver: str) -> Path | None:
 
 def run_episode(scenario: str = "dense", seed: int = 0, agent_path: Path | None = None, max_decisions: int | None = None):
     """Frames (RGB arrays), the last info and the return of one episode (or of its first
-    `max_decisions` decisions)."""
+    `max_decisions` decisions). An agent drives on one torch thread, as in the evaluation
+    that the results table counts (see drlurban.agents.loop on threads), so that an episode
+    seed drives here the episode it drove there."""
+    if agent_path is None:
+        return _run_episode(scenario, seed, None, max_decisions)
+    from drlurban.agents.loop import torch_threads
+
+    with torch_threads(1):
+        return _run_episode(scenario, seed, agent_path, max_decisions)
+
+
+def _run_episode(scenario, seed, agent_path, max_decisions):
     kwargs = {"scenario": scenario, "render_mode": "rgb_array"}
     if agent_path is not None:
         from drlurban.agents.loop import load

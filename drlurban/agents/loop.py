@@ -21,6 +21,11 @@ Repeatability: every training episode k starts with `env.reset(seed=f(seed, k))`
 evaluation episode i with `reset(seed=g(seed, i))` (the same evaluation episodes each time),
 and the agent, the buffer and the loop draw from their own generators seeded from `seed`.
 The same seed gives the same learning curve on the same machine (CPU, same torch threads).
+The thread count matters: it changes the order of floating-point sums, and a policy near
+a decision boundary can then drive a different episode (on the empty roundabout, where every
+episode is the same, one shipped agent reaches the goal on two threads and stops after the
+desired exit on one). `evaluate` therefore runs on one thread by default, as the sweep's
+training runs and their evaluations do (`torch_threads`).
 
 Run directory: `config.json` (the settings), `progress.csv`, `model.pt` (the latest agent,
 for `load`), `checkpoint.pt` (everything needed to resume: weights, optimizers, counters,
@@ -32,6 +37,7 @@ new (deterministically seeded) episode; without the buffer it refills an empty o
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -457,14 +463,36 @@ def train(
 
 
 # -- evaluation of a saved agent --------------------------------------------------------------
+@contextlib.contextmanager
+def torch_threads(threads: int | None):
+    """Runs the block on `threads` torch CPU threads (None: leave them as they are), then
+    restores the previous count."""
+    before = torch.get_num_threads()
+    if threads is not None:
+        if not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def evaluate(agent_path, env: EnvSpec | None = None, episodes: int = 50, seed: int = 0, *,
-             env_kwargs: dict | None = None, csv_path=None, deterministic: bool = True, device: str = "cpu") -> dict:
+             env_kwargs: dict | None = None, csv_path=None, deterministic: bool = True, device: str = "cpu",
+             threads: int | None = 1) -> dict:
     """Evaluates a saved agent (a model.pt or a run directory) for `episodes` episodes and
     returns `summarize()`'s dict (return mean/std, `reach` = success rate at each of the five
     checkpoints, `terminations` = counts by cause) plus `per_episode`. `env` defaults to the
     env id and kwargs recorded in the run's config.json (`env_kwargs` update those). With
-    `csv_path`, one row an episode is written there."""
-    agent_path = Path(agent_path)
+    `csv_path`, one row an episode is written there. `threads`: torch threads during the
+    evaluation (default 1, as in the sweep, whose published episodes it then repeats
+    exactly; None: the caller's setting)."""
+    with torch_threads(threads):
+        return _evaluate(Path(agent_path), env, episodes, seed, env_kwargs, csv_path, deterministic, device)
+
+
+def _evaluate(agent_path: Path, env, episodes, seed, env_kwargs, csv_path, deterministic, device) -> dict:
     agent = load(agent_path, device=device)
     if env is None:
         settings_path = (agent_path if agent_path.is_dir() else agent_path.parent) / "config.json"

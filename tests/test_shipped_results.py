@@ -1,0 +1,55 @@
+"""The shipped results (data/results): complete, consistent with their own episodes, and
+repeatable: evaluating a shipped agent on a listed evaluation seed drives the episode that
+the table counts, through `evaluate` and through the demo."""
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from drlurban.agents.loop import EVAL_STREAM, episode_seed, evaluate
+from drlurban.demo import run_episode
+from drlurban.route import CHECKPOINTS
+
+RESULTS = Path(__file__).resolve().parent.parent / "data" / "results"
+RUNS = sorted(p.parent for p in RESULTS.glob("*/summary.json"))
+
+
+def test_the_shipped_sac_agent_is_there():
+    assert RESULTS / "sac-dense-s0" in RUNS
+
+
+@pytest.mark.parametrize("run", RUNS, ids=[r.name for r in RUNS])
+def test_a_shipped_run_is_complete_and_its_summary_counts_its_episodes(run):
+    assert {"config.json", "episodes.csv", "model.pt", "progress.csv", "summary.json"} <= {p.name for p in run.iterdir()}
+    summary = json.loads((run / "summary.json").read_text())
+    job = summary["job"]
+    assert run.name == f"{job['algo']}-{job['scenario']}-s{job['seed']}"
+    episodes = pd.read_csv(run / "episodes.csv")
+    assert len(episodes) == summary["episodes"] == job["episodes"]
+    for k, name in enumerate(CHECKPOINTS, start=1):
+        assert summary["reach"][name] == pytest.approx((episodes["checkpoint"] >= k).mean())
+    assert summary["terminations"] == episodes["termination"].value_counts().to_dict()
+    assert summary["evaluation_seed"] == 10_000 + job["seed"]
+    assert list(episodes["seed"][:3]) == [episode_seed(summary["evaluation_seed"], EVAL_STREAM, i) for i in range(3)]
+    progress = pd.read_csv(run / "progress.csv")
+    assert progress["step"].iloc[-1] == job["steps"] and progress["step"].is_monotonic_increasing
+
+
+def test_evaluating_the_shipped_sac_agent_repeats_its_published_episodes():
+    run = RESULTS / "sac-dense-s0"
+    published = pd.read_csv(run / "episodes.csv").head(2)
+    summary = json.loads((run / "summary.json").read_text())
+    again = pd.DataFrame(evaluate(run, episodes=2, seed=summary["evaluation_seed"])["per_episode"])
+    for column in ("seed", "length", "checkpoint", "termination"):
+        assert list(again[column]) == list(published[column])
+    assert list(again["return"]) == pytest.approx(list(published["return"]), rel=1e-9)
+
+
+def test_the_demo_drives_the_published_episode_of_its_seed():
+    run = RESULTS / "sac-dense-s0"
+    first = pd.read_csv(run / "episodes.csv").iloc[0]
+    frames, info, total = run_episode("dense", int(first["seed"]), run)
+    assert len(frames) - 1 == first["length"] and info["checkpoint"] == first["checkpoint"]
+    assert total == pytest.approx(first["return"], rel=1e-9)
