@@ -95,7 +95,8 @@ def success_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
     seeds, episodes, decisions (the budget; None where a summary does not say). Runs of
     one algorithm trained for different budgets are never pooled: each budget gets its own
     `label` ("SAC 40k", "SAC 100k"); an algorithm with a single budget is labelled by its
-    name alone."""
+    name alone. `paper`: the paper's Table I, which is of dense traffic only (NaN for the
+    empty roundabout, of which the paper gives learning curves alone)."""
     rows = []
     for label, group in _groups(runs, scenario).items():
         job = group[0]["summary"]["job"]
@@ -105,24 +106,34 @@ def success_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
             rows.append({
                 "algo": algo, "label": label, "decisions": job.get("steps"), "checkpoint": name, "share": share,
                 "low": lo, "high": hi, "seeds": len(seeds), "episodes": int(sum(len(c) for c in seeds)),
-                "paper": PAPER_TABLE.get(algo, {}).get(name, np.nan) / 100.0,
+                "paper": PAPER_TABLE.get(algo, {}).get(name, np.nan) / 100.0 if scenario == "dense" else np.nan,
             })
     return pd.DataFrame(rows)
 
 
 def format_table(table: pd.DataFrame) -> str:
-    """Markdown: one row per checkpoint, per algorithm "ours [95 % interval] | paper"."""
+    """Markdown: one row per checkpoint; per algorithm and budget "ours [95 % interval]",
+    followed by the paper's column after the algorithm's last budget (no paper columns for
+    a table without the paper's numbers, as the empty roundabout's)."""
     if table.empty:
         return "(no finished runs)"
     labels = list(dict.fromkeys(table["label"]))
-    header = "| checkpoint | " + " | ".join(f"{a} ours [95% CI] | {a} paper" for a in labels) + " |"
-    lines = [header, "|" + "---|" * (1 + 2 * len(labels))]
+    algo_of = {label: table[table.label == label].algo.iloc[0] for label in labels}
+    with_paper = bool(table["paper"].notna().any())
+    columns = []  # (header, label, is the paper's)
+    for i, label in enumerate(labels):
+        columns.append((f"{label} ours [95% CI]", label, False))
+        if with_paper and (i + 1 == len(labels) or algo_of[labels[i + 1]] != algo_of[label]):
+            columns.append((f"{algo_of[label]} paper", label, True))
+    lines = ["| checkpoint | " + " | ".join(c[0] for c in columns) + " |", "|" + "---|" * (1 + len(columns))]
     for name in CHECKPOINTS:
         cells = []
-        for label in labels:
+        for _, label, paper in columns:
             row = table[(table.label == label) & (table.checkpoint == name)].iloc[0]
-            cells.append(f"{row.share:.0%} [{row.low:.0%}, {row.high:.0%}]")
-            cells.append("n/a" if np.isnan(row.paper) else f"{row.paper:.0%}")
+            if paper:
+                cells.append("n/a" if np.isnan(row.paper) else f"{row.paper:.0%}")
+            else:
+                cells.append(f"{row.share:.0%} [{row.low:.0%}, {row.high:.0%}]")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     runs = []
     for label in labels:

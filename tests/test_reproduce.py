@@ -53,6 +53,9 @@ def test_success_table_counts_each_checkpoint_and_sits_beside_the_paper(tmp_path
     assert td3.loc["first_exit", "high"] == pytest.approx(wilson(0, 10)[1])  # one seed: Wilson
     text = format_table(table)
     assert "| goal | 50% [" in text and "58%" in text
+    empty = success_table(load_runs(tmp_path), "empty").set_index("checkpoint")
+    assert empty.loc["entrance", "share"] == 0.0 and empty["paper"].isna().all()  # Table I is of dense traffic
+    assert "| entrance | 0% [0%, " in format_table(empty.reset_index()) and "paper" not in format_table(empty.reset_index())
 
 
 def test_success_table_never_pools_runs_of_different_budgets(tmp_path):
@@ -65,7 +68,8 @@ def test_success_table_never_pools_runs_of_different_budgets(tmp_path):
     assert goal.loc["SAC 100k", "share"] == 1.0 and goal.loc["SAC 40k", "share"] == 0.0
     assert goal.loc["SAC 100k", "seeds"] == 1 and goal.loc["SAC 100k", "paper"] == 0.58
     text = format_table(table)
-    assert "| SAC 40k ours [95% CI] | SAC 40k paper | SAC 100k ours" in text
+    assert "| checkpoint | SAC 40k ours [95% CI] | SAC 100k ours [95% CI] | SAC paper | TD3 ours [95% CI] | TD3 paper |" in text
+    assert "| goal | 0% [0%, 28%] | 100% [72%, 100%] | 58% | 0% [0%, 28%] | 0% |" in text
     assert "SAC: 1 seed(s) x 100k decisions" in text and "TD3: 1 seed(s) x 40k decisions" in text
     folders = curve_folders(load_runs(tmp_path))
     assert folders == {"SAC 40k": [tmp_path / "sac-dense-s1"], "SAC 100k": [tmp_path / "sac-dense-s0"],
