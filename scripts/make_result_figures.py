@@ -5,6 +5,8 @@
 docs/success_table.png: ours beside the paper's Table I (data/results, dense traffic);
 docs/learning_curves.png: the evaluation return of each algorithm over training, as the paper
 draws it (data/results; dashed: data/checkpoint_returns.json);
+docs/learning_curves_empty.png: the same on the empty roundabout, with the DDPG front-view
+baseline;
 docs/ablations.png: each comparison of data/ablations.
 Nothing is trained or evaluated here: the figures draw the shipped files.
 """
@@ -48,6 +50,14 @@ def main() -> None:
     ax.set_title("Evaluation return during training, dense traffic (shaded: half a standard deviation)")
     fig.tight_layout()
     fig.savefig(DOCS / "learning_curves.png", dpi=80)
+
+    empty = curve_folders(runs, "empty")
+    if empty:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        plots.learning_curves(empty, ax, json.loads((ROOT / "data" / "checkpoint_returns.json").read_text())["empty"])
+        ax.set_title("Evaluation return during training, empty roundabout (DDPG: front-view pixels)")
+        fig.tight_layout()
+        fig.savefig(DOCS / "learning_curves_empty.png", dpi=80)
 
     ablations = summary_table(ROOT / "data" / "ablations")
     if not ablations.empty:
