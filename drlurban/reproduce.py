@@ -29,6 +29,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from dataclasses import asdict, dataclass, field, replace
@@ -239,6 +240,7 @@ class LocalRunner:
         outcomes, todo = split_published(jobs, results)
         waiting = [(job, 1) for job in todo]
         running: dict = {}  # process -> (job, attempt)
+        previous = _exit_on_sigterm()
         try:
             while waiting or running:
                 while waiting and len(running) < self.workers:
@@ -267,9 +269,26 @@ class LocalRunner:
                     else:
                         outcomes[job.name] = failure
         finally:
-            for process in running:
+            for process in running:  # their checkpoints stay: started again, they resume
                 process.terminate()
+            for process in running:
+                process.join()
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
         return outcomes
+
+
+def _exit_on_sigterm():
+    """Makes SIGTERM (`kill`, a scheduler stopping the job) end the runner through its
+    `finally`, which stops the run processes, instead of leaving them running unwatched.
+    Returns the previous handler (None where it cannot be set: not the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def stop(signum, frame):
+        raise SystemExit(128 + signum)
+
+    return signal.signal(signal.SIGTERM, stop)
 
 
 def _local_job(job: Job, results: Path, work: Path, attempt: int) -> None:

@@ -1,8 +1,13 @@
 """The reproduction's runner and its success table."""
 
 import json
+import os
+import re
+import subprocess
 import sys
+import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -11,6 +16,7 @@ from sweeps import KillAtFirstCheckpoint, assert_same_results, tiny_job
 
 from drlurban.__main__ import main
 from drlurban.reproduce import LocalRunner, RunFailed, make_runner, plan, run_job
+from drlurban.run_log import log_path
 from drlurban.results_table import (bootstrap_mean, curve_folders, failure_table, format_failures, format_table, load_runs,
                                     success_table, wilson)
 
@@ -136,6 +142,37 @@ def test_a_killed_local_run_is_reported_and_resumed_and_a_failing_one_tried_once
     assert isinstance(failure, RunFailed) and failure.attempt == 2 and "no_such_setting" in failure.reason
     assert f"FAILED {bad.name} (attempt 2 of 2; giving up)" in printed and "Traceback" in printed
     assert not (tmp_path / "results" / bad.name).exists()
+
+
+def test_a_terminated_sweep_stops_its_runs_and_publishes_nothing(tmp_path):
+    job = tiny_job(steps=100_000)  # far longer than the test waits
+    script = ("import sys; from pathlib import Path; from drlurban.reproduce import LocalRunner; "
+              "from sweeps import tiny_job; LocalRunner(1).run([tiny_job(steps=100_000)], Path(sys.argv[1]), Path(sys.argv[2]))")
+    root = Path(__file__).resolve().parent.parent
+    sweep = subprocess.Popen([sys.executable, "-c", script, str(tmp_path / "results"), str(tmp_path / "work")], cwd=root,
+                             env={**os.environ, "PYTHONPATH": os.pathsep.join([str(root), str(root / "tests")])})
+    checkpoint, log = tmp_path / "work" / job.name / "checkpoint.pt", log_path(job, tmp_path / "work")
+    deadline = time.monotonic() + 120
+    while not checkpoint.is_file() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert checkpoint.is_file(), "the run wrote no checkpoint"
+    run_pid = int(re.search(r"\(pid (\d+)\)", log.read_text()).group(1))
+    sweep.terminate()
+    assert sweep.wait(timeout=30) != 0
+    deadline = time.monotonic() + 10
+    while _alive(run_pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(run_pid), "the run's process outlived the terminated sweep"
+    assert not (tmp_path / "results" / job.name).exists()  # nothing half-published
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    state = Path(f"/proc/{pid}/stat")
+    return not (state.is_file() and state.read_text().split(")")[-1].split()[0] == "Z")  # a zombie has ended
 
 
 def test_the_ray_backend_without_ray_says_how_to_install_it(monkeypatch):
