@@ -172,12 +172,15 @@ def failure_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
     return failures
 
 
+def markdown_table(frame: pd.DataFrame) -> str:
+    """A data frame as a markdown table, its columns as the header."""
+    columns = list(frame.columns)
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join(lines)
+
+
 def format_failures(failures: pd.DataFrame) -> str:
     """Markdown of `failure_table`."""
-    if failures.empty:
-        return "(no finished runs)"
-    columns = list(failures.columns)
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in failures.itertuples(index=False)]
-    return "\n".join(lines)
+    return "(no finished runs)" if failures.empty else markdown_table(failures)
 

@@ -18,7 +18,8 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from drlurban.results_table import failure_table, format_failures, format_table, load_runs, success_table  # noqa: E402
+from drlurban.results_table import (failure_table, format_failures, format_table, load_runs, markdown_table,  # noqa: E402
+                                    success_table)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -57,12 +58,6 @@ def run_rows(runs: list[dict]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def markdown(frame: pd.DataFrame) -> str:
-    lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in frame.itertuples(index=False)]
-    return "\n".join(lines)
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--results", type=Path, default=ROOT / "data" / "results")
@@ -81,7 +76,7 @@ def main(argv=None) -> int:
     parts.append("## The runs\n\nTraining wall-clock: the whole run's, over all the commands that trained it, "
                  "with other runs sharing the 2 cores (`wall_time` in its progress.csv; the evaluations during "
                  "training included, the final 50 episodes not).\n")
-    parts.append(markdown(run_rows(runs)) + "\n")
+    parts.append(markdown_table(run_rows(runs)) + "\n")
     path = args.results / "README.md"
     path.write_text("\n".join(parts))
     print(f"wrote {path}")
