@@ -13,6 +13,11 @@ Comparisons (SAC unless said):
   decisions at k = 4, 2000 at k = 1, 200 at k = 10); the budget is counted in decisions,
   i.e. gradient updates, as in all comparisons;
 - `ddqn_exploration`: DDQN's Q-weighted random draw (the paper's) against uniform epsilon-greedy;
+- `ddqn_stability`: DDQN regressing Q with the Huber loss and the gradient's norm clipped to
+  10 (DQN's error clipping, Mnih et al. 2015; our default, the paper writes no loss) against
+  the plain squared TD error. The squared error's Q values diverged after about 50k
+  decisions in our first reproduction, so this one needs a longer budget than the default
+  (`--steps 100000`);
 - `td3_exploration`: TD3's noise schedule (paper eq. 17) against constant Gaussian noise;
 - `velocity`: the bird-view with the history only (the paper's) against boxes stretched by
   each vehicle's speed (`velocity_horizon` = 1 s, see drlurban.birdview), with its own VAE
@@ -66,6 +71,7 @@ VARIANTS = {v.algo + "-" + v.name: v for v in [
     Variant("sac", "velocity", _latent({"velocity_horizon": 1.0}, VELOCITY_VAE), needs=VELOCITY_VAE),
     Variant("ddqn", "base"),
     Variant("ddqn", "uniform", agent_config={"exploration": "uniform"}),
+    Variant("ddqn", "mse", agent_config={"loss": "mse", "max_grad_norm": None}),
     Variant("td3", "base"),
     Variant("td3", "gaussian", agent_config={"exploration": "gaussian"}),
 ]}
@@ -77,6 +83,7 @@ COMPARISONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "steering_penalty": ("r_alpha = -0.5 alpha^2 (paper) vs none", ("sac-base", "sac-no_steering_penalty")),
     "frame_skip": ("frame skip k = 4 (paper) vs 1 vs 10", ("sac-base", "sac-k1", "sac-k10")),
     "ddqn_exploration": ("DDQN: Q-weighted draw (paper) vs uniform epsilon-greedy", ("ddqn-base", "ddqn-uniform")),
+    "ddqn_stability": ("DDQN: Huber loss + gradient clip 10 (DQN's, ours) vs squared TD error", ("ddqn-base", "ddqn-mse")),
     "td3_exploration": ("TD3: noise schedule eq. 17 (paper) vs constant Gaussian", ("td3-base", "td3-gaussian")),
     "velocity": ("bird-view: history only (paper) vs speed-stretched boxes", ("sac-base", "sac-velocity")),
 }

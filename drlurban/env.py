@@ -14,8 +14,15 @@ rewards; an episode is truncated after `max_steps` decisions (500).
 Actions (the ego is highway-env's kinematic bicycle; no lane keeping helps it):
 - "continuous": Box([-1, 1]^2) -> acceleration 3 a_0 m/s^2, steering 0.3 a_1 rad;
 - "discrete": Discrete(9), index = 3 i + j for acceleration (-3, 0, 3)[i] m/s^2 and
-  steering (-0.2, 0, 0.2)[j] rad (see `DISCRETE_ACTIONS`). Positive steering turns
-  the car clockwise on highway-env's screen (x east, y south).
+  steering (-0.3, 0, 0.3)[j] rad (see `DISCRETE_ACTIONS`): the corners, edge midpoints and
+  centre of the continuous box. Positive steering turns the car clockwise on
+  highway-env's screen (x east, y south).
+
+  The authors' gym-carla uses steering (-0.2, 0, 0.2), in CARLA's normalised steer. Read
+  as radians here it cannot drive the task: holding the ring takes 0.21 rad and the
+  entrance 0.3 rad (what the route follower steers), and the route follower, rounded to
+  the nearest of those 9 actions, leaves the road after the first exit in every episode;
+  with (-0.3, 0, 0.3) it reaches the goal (tests/test_env.py).
 
 Info at every step: "checkpoint" (0 none ... 5 goal: how many of `CHECKPOINTS` were
 reached so far), "checkpoint_name", "checkpoint_steps" (the decision at which each was first
@@ -47,8 +54,10 @@ from drlurban.route import CHECKPOINTS, Route
 ACTION_TYPES = ("continuous", "discrete")
 ACCELERATION_RANGE = 3.0  # [m/s^2]
 STEERING_RANGE = 0.3  # [rad]
-#: (acceleration [m/s^2], steering [rad]) of each discrete action, by index.
-DISCRETE_ACTIONS = tuple((a, s) for a in (-3.0, 0.0, 3.0) for s in (-0.2, 0.0, 0.2))
+#: (acceleration [m/s^2], steering [rad]) of each discrete action, by index: the grid
+#: {-1, 0, 1}^2 of the continuous box (see the module's docstring on gym-carla's 0.2).
+DISCRETE_ACTIONS = tuple((a, s) for a in (-ACCELERATION_RANGE, 0.0, ACCELERATION_RANGE)
+                         for s in (-STEERING_RANGE, 0.0, STEERING_RANGE))
 
 #: The scenarios' traffic. "dense" keeps on average 12 or more other vehicles within
 #: 50 m of the centre (measured in tests/test_env.py::test_dense_traffic_density).

@@ -36,7 +36,8 @@ TARGET_SPEEDS = (5.0, 8.0)
 ACCELERATION_RANGE = 3.0
 STEERING_RANGE = 0.3
 #: Discrete-style ego actions: acceleration x steering, as the paper's DDQN.
-DISCRETE_ACTIONS = tuple((a, s) for a in (-3.0, 0.0, 3.0) for s in (-0.2, 0.0, 0.2))
+DISCRETE_ACTIONS = tuple((a, s) for a in (-ACCELERATION_RANGE, 0.0, ACCELERATION_RANGE)
+                         for s in (-STEERING_RANGE, 0.0, STEERING_RANGE))
 #: Ego action styles understood by `ego_actions`.
 ACTION_STYLES = ("continuous", "discrete", "follower")
 #: Decisions last this many ticks (the paper's frame skip).

@@ -95,6 +95,50 @@ def test_ddqn_target_uses_online_argmax_and_target_value():
     np.testing.assert_allclose(y.numpy(), expected, rtol=1e-6)
 
 
+def _ddqn_with_sgd(**config):
+    """A DDQN whose optimiser is plain SGD with step 1, so that a parameter's change is its gradient."""
+    agent = DDQN(LATENT, gym.spaces.Discrete(3), make_config("ddqn", config), seed=0)
+    agent.optimizers["adam"] = torch.optim.SGD(agent.q.parameters(), lr=1.0)
+    return agent
+
+
+def test_ddqn_huber_loss_is_linear_beyond_one():
+    batch = random_batch(discrete=3)
+    batch["reward"] = batch["reward"] * 100.0  # TD errors far beyond 1
+    losses = {}
+    for loss in ("mse", "huber"):
+        agent = DDQN(LATENT, gym.spaces.Discrete(3), make_config("ddqn", {"loss": loss}), seed=0)
+        y = agent.td_target(batch["reward"], batch["next_obs"], batch["terminated"])
+        q_sa = agent.q(batch["obs"]).gather(1, batch["action"].unsqueeze(1)).squeeze(1).detach()
+        error = (q_sa - y).abs()
+        assert (error > 1).all()
+        losses[loss] = (float(agent.update(batch)["loss_q"]), error)
+    mse, error = losses["mse"]
+    assert mse == pytest.approx(float((error**2).mean()), rel=1e-5)
+    huber, error = losses["huber"]
+    assert huber == pytest.approx(float((error - 0.5).mean()), rel=1e-5)  # |e| - 1/2 beyond 1
+
+
+def test_ddqn_max_grad_norm_bounds_the_step():
+    batch = random_batch(discrete=3)
+    batch["reward"] = batch["reward"] * 100.0
+    steps = {}
+    for clip in (None, 1.0):
+        agent = _ddqn_with_sgd(loss="mse", max_grad_norm=clip)
+        before = [p.detach().clone() for p in agent.q.parameters()]
+        agent.update(batch)
+        steps[clip] = float(torch.sqrt(sum(((p.detach() - b) ** 2).sum() for p, b in zip(agent.q.parameters(), before))))
+    assert steps[None] > 10.0
+    assert steps[1.0] == pytest.approx(1.0, rel=1e-4)
+
+
+@pytest.mark.parametrize("config, message", [({"loss": "l1"}, "'l1'"), ({"max_grad_norm": 0.0}, "0.0"),
+                                             ({"exploration": "boltzmann"}, "'boltzmann'")])
+def test_ddqn_refuses_bad_settings(config, message):
+    with pytest.raises(ValueError, match=message):
+        DDQN(LATENT, gym.spaces.Discrete(3), make_config("ddqn", config))
+
+
 def test_q_weighted_probabilities_by_hand():
     p = q_weighted_probabilities(np.array([1.0, 2.0, 3.0]))
     w = np.array([1.0, math.exp(0.5), math.e])  # q~ = 0, 0.5, 1

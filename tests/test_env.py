@@ -160,13 +160,13 @@ def test_west_exit_gap_is_on_the_road_although_highway_env_says_off_road():
 
 
 def test_discrete_actions_in_documented_order():
-    assert DISCRETE_ACTIONS[0] == (-3.0, -0.2)
+    assert DISCRETE_ACTIONS[0] == (-3.0, -0.3)
     assert DISCRETE_ACTIONS[4] == (0.0, 0.0)
-    assert DISCRETE_ACTIONS[8] == (3.0, 0.2)
+    assert DISCRETE_ACTIONS[8] == (3.0, 0.3)
     env = RoundaboutTask(action_type="discrete")
     assert env.action_space.n == 9
-    assert env.action_to_controls(5) == (0.0, 0.2)
-    assert env.action_to_controls(np.int64(6)) == (3.0, -0.2)
+    assert env.action_to_controls(5) == (0.0, 0.3)
+    assert env.action_to_controls(np.int64(6)) == (3.0, -0.3)
     with pytest.raises(ValueError, match=r"\[0, 8\]"):
         env.action_to_controls(9)
     continuous = RoundaboutTask(action_type="continuous")
@@ -292,3 +292,17 @@ def test_collisions_are_classified_by_the_other_cars_pose():
     _, _, info = hold(env, [1.0, 0.0], 10)
     assert info["termination"] == "collision" and info["collision"]["kind"] == "rear_end"
     assert info["collision"]["relative_position"][0] > 0
+
+
+def test_the_discrete_actions_can_drive_the_route():
+    """The route follower rounded to the nearest discrete action reaches the goal of the empty
+    roundabout: the 9 actions can hold the ring (it takes about 0.21 rad of steering)."""
+    for seed in range(4):
+        env = RoundaboutTask(scenario="empty", action_type="discrete")
+        env.reset(seed=seed)
+        follower = RouteFollower()
+        for _ in range(500):
+            _, _, terminated, truncated, info = env.step(follower.act_discrete(env))
+            if terminated or truncated:
+                break
+        assert info["termination"] == "goal", (seed, info["termination"], info["checkpoint_name"])

@@ -13,7 +13,13 @@ Paper (Chen, Yuan, Tomizuka 2019), Sec. III-A, IV-B and IV-C:
       y = r + gamma * Q(s', argmax_a' Q(s', a'; theta); theta')           (paper eq. 3)
       min_theta  sum (y - Q(s, a; theta))^2
 
-  (y drops the bootstrap term when s' is terminal.)
+  (y drops the bootstrap term when s' is terminal.) The paper writes the objective without
+  its square; the DQN it cites (Mnih et al., 2015) clips the error to [-1, 1], i.e. regresses
+  with the Huber loss (quadratic within 1 of y, linear beyond). Ours does that and clips the
+  gradient's norm to 10 before each Adam step (`loss="huber"`, `max_grad_norm=10`, as
+  stable-baselines3's DQN). With the plain square (`loss="mse"`, `max_grad_norm=None`) the
+  Q values of our first reproduction runs diverged after about 50k decisions, to tens of
+  times any return an episode can earn (the `ddqn_stability` ablation compares the two).
 * The target follows the online network. The paper's DQN paragraph copies theta to theta'
   every tau steps; by default we use the soft update theta' <- tau theta + (1 - tau) theta'
   with tau = 0.005 each step, the authors' later setting. `tau=1.0,
@@ -59,6 +65,12 @@ class DDQNConfig:
     epsilon_end: float = 0.05
     epsilon_decay_steps: int = 100_000
     temperature: float = 1.0  # kappa
+    loss: str = "huber"  # "huber": DQN's clipped error | "mse": the squared TD error
+    max_grad_norm: float | None = 10.0  # clip the gradient's norm to this before each step (None: no clip)
+
+
+#: the regression loss of Q(s, a; theta) onto y, by name
+LOSSES = {"mse": F.mse_loss, "huber": F.smooth_l1_loss}
 
 
 def q_weighted_probabilities(q: np.ndarray, temperature: float = 1.0) -> np.ndarray:
@@ -87,6 +99,10 @@ class DDQN(Agent):
         c = self.config
         if c.exploration not in ("q_weighted", "uniform"):
             raise ValueError(f"exploration must be 'q_weighted' or 'uniform', got {c.exploration!r}")
+        if c.loss not in LOSSES:
+            raise ValueError(f"loss must be one of {list(LOSSES)}, got {c.loss!r}")
+        if c.max_grad_norm is not None and not c.max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm must be a positive number or None, got {c.max_grad_norm!r}")
         n_obs, n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
         sizes = (n_obs, *c.hidden_sizes, n_actions)
         self.q = mlp(sizes).to(self.device)  # Q(s, .; theta)
@@ -137,11 +153,13 @@ class DDQN(Agent):
 
         y = self.td_target(r, s2, d)
         q_sa = self.q(s).gather(1, a.unsqueeze(1)).squeeze(1)  # Q(s, a; theta)
-        loss = F.mse_loss(q_sa, y)
+        loss = LOSSES[c.loss](q_sa, y)
 
         opt = self.optimizers["adam"]
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        if c.max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm)
         opt.step()
 
         self.n_updates += 1
