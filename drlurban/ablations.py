@@ -122,7 +122,8 @@ def missing_inputs(jobs: list[Job]) -> list[str]:
 
 # -- the summary ------------------------------------------------------------------------
 def summary_table(results: Path = RESULTS) -> pd.DataFrame:
-    """One row per comparison and variant that has finished seeds (see the module's docstring)."""
+    """One row per comparison and variant that has finished seeds, for the comparisons with
+    at least two such variants (see the module's docstring)."""
     from drlurban.results_table import checkpoint_share, load_runs
 
     by_variant: dict[str, list[dict]] = {}
@@ -131,6 +132,8 @@ def summary_table(results: Path = RESULTS) -> pd.DataFrame:
         by_variant.setdefault(f"{job['algo']}-{job.get('variant') or 'base'}", []).append(run)
     rows = []
     for comparison, (question, variants) in COMPARISONS.items():
+        if sum(1 for v in variants if by_variant.get(v)) < 2:
+            continue  # nothing to compare yet
         for v in variants:
             runs = sorted(by_variant.get(v, []), key=lambda r: r["summary"]["job"]["seed"])
             if not runs:

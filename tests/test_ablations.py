@@ -92,7 +92,7 @@ def test_summary_pairs_each_variant_with_the_paper_setting(tmp_path):
     assert base.rear_end == 6 and base.rear_end_per_episode == pytest.approx(0.3)
     k10 = table[table.variant == "sac-k10"].iloc[0]
     assert k10.goal == 0.0 and k10.goal_high == pytest.approx(0.2775, abs=1e-3)  # one seed: Wilson
-    assert set(table.comparison) == {"off_route_shape", "speed_fold", "steering_penalty", "frame_skip", "velocity"}
+    assert set(table.comparison) == {"frame_skip"}  # the only one with two variants finished
     text = format_summary(table)
     assert "### frame_skip" in text and "| sac-base (paper) | 2 | 20,000 | 100% [100%, 100%]" in text
     header, rule = text.splitlines()[2:4]
