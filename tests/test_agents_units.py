@@ -319,3 +319,37 @@ def test_cli_parsers():
     assert env_kwargs_for("ddqn", "empty", None) == {"scenario": "empty", "action_type": "discrete", "observation": "latent"}
     assert env_kwargs_for("ddpg", "empty", None)["observation"] == "front"
     assert env_kwargs_for("td3", "dense", "kinematic") == {"scenario": "dense", "action_type": "continuous", "observation": "kinematic"}
+
+
+# -- value trace ------------------------------------------------------------------------------
+@pytest.mark.parametrize("algo, action_type", [("ddqn", "discrete"), ("td3", "continuous")])
+def test_value_trace_pairs_q_with_the_discounted_return(algo, action_type):
+    from drlurban.agents import ALGOS
+    from drlurban.agents.value_trace import action_value, value_trace
+
+    env = gym.make("drlurban/Roundabout-v0", scenario="empty", observation="kinematic", action_type=action_type,
+                   config={"max_steps": 30})
+    torch.manual_seed(0)
+    agent = ALGOS[algo](env.observation_space, env.action_space, seed=0)
+    trace = value_trace(agent, env, seed=3, gamma=0.9)
+    assert 1 < len(trace) <= 30 and trace["step"].tolist() == list(range(len(trace)))
+    assert trace.attrs["termination"] in ("time_limit", "off_road", "off_route", "collision")
+    g, r = trace["return_to_go"].to_numpy(), trace["reward"].to_numpy()
+    np.testing.assert_allclose(g[:-1], r[:-1] + 0.9 * g[1:])  # G_t = r_t + gamma G_{t+1}
+    assert g[-1] == pytest.approx(r[-1])
+    obs, _ = env.reset(seed=3)
+    assert trace["q"].iat[0] == pytest.approx(action_value(agent, obs, agent.act(obs)))
+    if algo == "td3":  # the smaller of the two critics
+        s = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
+        a = torch.as_tensor(agent.act(obs)).reshape(1, -1)
+        with torch.no_grad():
+            both = agent.q(torch.cat([s, a], dim=1)).squeeze()
+        assert trace["q"].iat[0] == pytest.approx(float(both.min()))
+
+
+def test_value_trace_refuses_agents_without_a_critic_it_reads():
+    from drlurban.agents.value_trace import value_trace
+
+    agent = DDPG(IMAGE, ACTION)
+    with pytest.raises(ValueError, match=r"'ddpg'.*|.*'ddpg'"):
+        value_trace(agent, None, seed=0)
