@@ -294,15 +294,27 @@ def test_collisions_are_classified_by_the_other_cars_pose():
     assert info["collision"]["relative_position"][0] > 0
 
 
-def test_the_discrete_actions_can_drive_the_route():
+def _follow_discretely(seed: int) -> dict:
+    env = RoundaboutTask(scenario="empty", action_type="discrete")
+    env.reset(seed=seed)
+    follower = RouteFollower()
+    for _ in range(500):
+        _, _, terminated, truncated, info = env.step(follower.act_discrete(env))
+        if terminated or truncated:
+            break
+    return info
+
+
+def test_the_discrete_actions_can_drive_the_route(monkeypatch):
     """The route follower rounded to the nearest discrete action reaches the goal of the empty
-    roundabout: the 9 actions can hold the ring (it takes about 0.21 rad of steering)."""
+    roundabout: the 9 actions can hold the ring (it takes about 0.21 rad of steering). With the
+    authors' gym-carla steering of 0.2 read as radians it leaves the road after the first exit."""
     for seed in range(4):
-        env = RoundaboutTask(scenario="empty", action_type="discrete")
-        env.reset(seed=seed)
-        follower = RouteFollower()
-        for _ in range(500):
-            _, _, terminated, truncated, info = env.step(follower.act_discrete(env))
-            if terminated or truncated:
-                break
+        info = _follow_discretely(seed)
         assert info["termination"] == "goal", (seed, info["termination"], info["checkpoint_name"])
+    gym_carla = tuple((a, s) for a in (-3.0, 0.0, 3.0) for s in (-0.2, 0.0, 0.2))
+    monkeypatch.setattr("drlurban.env.DISCRETE_ACTIONS", gym_carla)
+    monkeypatch.setattr("drlurban.controller.DISCRETE_ACTIONS", gym_carla)
+    for seed in range(4):
+        info = _follow_discretely(seed)
+        assert (info["termination"], info["checkpoint_name"]) == ("off_road", "first_exit"), seed
