@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
 
+# the ego action ranges and the discrete actions of the task env (acceleration x steering, as DDQN drives)
+from drlurban.env import ACCELERATION_RANGE, DISCRETE_ACTIONS, STEERING_RANGE
 from drlurban.scene import CIRCLE_NODES, ENTRIES, EXIT_DESTINATIONS, Simulation, build_road
 
 #: Simulation time step (10 Hz, as the task environment).
@@ -32,12 +34,6 @@ DT = 0.1
 MIN_SPACING = 8.0
 #: Range of the NPCs' target speeds [m/s].
 TARGET_SPEEDS = (5.0, 8.0)
-#: Ego action ranges (the paper's CARLA setting): acceleration [m/s^2] and steering [rad].
-ACCELERATION_RANGE = 3.0
-STEERING_RANGE = 0.3
-#: Discrete-style ego actions: acceleration x steering, as the paper's DDQN.
-DISCRETE_ACTIONS = tuple((a, s) for a in (-ACCELERATION_RANGE, 0.0, ACCELERATION_RANGE)
-                         for s in (-STEERING_RANGE, 0.0, STEERING_RANGE))
 #: Ego action styles understood by `ego_actions`.
 ACTION_STYLES = ("continuous", "discrete", "follower")
 #: Decisions last this many ticks (the paper's frame skip).
