@@ -347,6 +347,17 @@ def test_value_trace_pairs_q_with_the_discounted_return(algo, action_type):
         assert trace["q"].iat[0] == pytest.approx(float(both.min()))
 
 
+def test_final_stand_is_the_standing_tail():
+    import pandas as pd
+
+    from drlurban.agents.value_trace import final_stand
+
+    trace = pd.DataFrame({"speed": [3.0, 0.0, 2.0, 0.05, 0.0, 0.0]})
+    assert final_stand(trace).index.tolist() == [3, 4, 5]
+    assert final_stand(trace.iloc[:3]).empty
+    assert len(final_stand(pd.DataFrame({"speed": [0.0, 0.0]}))) == 2
+
+
 def test_value_trace_refuses_agents_without_a_critic_it_reads():
     from drlurban.agents.value_trace import value_trace
 

@@ -68,3 +68,10 @@ def value_trace(agent, env, seed: int, gamma: float | None = None, max_steps: in
     table.insert(3, "return_to_go", g)
     table.attrs["termination"] = info.get("termination")
     return table
+
+
+def final_stand(trace: pd.DataFrame, speed: float = 0.1) -> pd.DataFrame:
+    """The rows of `trace` after its last decision on the move (speed >= `speed` m/s): the
+    stand that ends the episode, empty if it ends on the move."""
+    moving = trace.index[trace["speed"] >= speed]
+    return trace.loc[moving[-1] + 1:] if len(moving) else trace
