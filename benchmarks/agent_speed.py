@@ -1,5 +1,6 @@
-"""Gradient updates per second of our SAC and TD3 against Stable-Baselines3's, same layer
-sizes, batch 256, 64-d observations (the latent state) and 2-d actions, in one process.
+"""Gradient updates per second of our SAC, TD3 and DDQN against Stable-Baselines3's SAC, TD3
+and DQN, same layer sizes, batch 256, 64-d observations (the latent state) and 2-d actions
+(9 discrete ones for DDQN), in one process.
 
     python benchmarks/agent_speed.py [--updates 100] [--repeats 10] [--threads 1]
 
@@ -8,7 +9,9 @@ sizes, batch 256, 64-d observations (the latent state) and 2-d actions, in one p
 Both sides include drawing the mini-batch from their replay buffer. SB3's SAC is the 2019
 algorithm (twin target Q, learned temperature): compare it with ours `variant="2019"`; the
 paper's 2018 version (with a value network) is timed too. SB3's TD3 policy has no batch
-norm; ours has the paper's. The functions are timed in alternation, `--repeats` rounds, and the best
+norm; ours has the paper's. SB3's DQN regresses with the Huber loss and clips the gradient
+norm to 10, as our DDQN by default; our DDQN with the plain squared error and no clip is
+timed too (`ddqn_mse`: what the clip costs). The functions are timed in alternation, `--repeats` rounds, and the best
 rate of each is reported (other processes may share the machine).
 """
 
@@ -21,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from drlurban.agents import SAC, TD3, ReplayBuffer, SACConfig, TD3Config
+from drlurban.agents import DDQN, SAC, TD3, DDQNConfig, ReplayBuffer, SACConfig, TD3Config
 
 OBS, ACT, BATCH = 64, 2, 256
 
@@ -38,9 +41,14 @@ class LatentEnv(gym.Env):
         return np.zeros(OBS, np.float32), 0.0, False, False, {}
 
 
-def transitions(n: int, seed: int = 0):
+class DiscreteLatentEnv(LatentEnv):
+    action_space = gym.spaces.Discrete(9)
+
+
+def transitions(n: int, seed: int = 0, discrete: bool = False):
     rng = np.random.default_rng(seed)
-    return (rng.standard_normal((n, OBS)).astype(np.float32), rng.uniform(-1, 1, (n, ACT)).astype(np.float32),
+    actions = rng.integers(0, 9, n) if discrete else rng.uniform(-1, 1, (n, ACT)).astype(np.float32)
+    return (rng.standard_normal((n, OBS)).astype(np.float32), actions,
             rng.standard_normal(n).astype(np.float32), rng.standard_normal((n, OBS)).astype(np.float32))
 
 
@@ -62,9 +70,10 @@ def rates(fns: dict, updates: int, repeats: int) -> tuple[dict, dict]:
 
 
 def ours(agent_cls, config, n_fill: int):
-    agent = agent_cls(LatentEnv.observation_space, LatentEnv.action_space, config, seed=0)
-    buf = ReplayBuffer.for_spaces(LatentEnv.observation_space, LatentEnv.action_space, 100_000, seed=0)
-    for o, a, r, o2 in zip(*transitions(n_fill)):
+    env = DiscreteLatentEnv if agent_cls is DDQN else LatentEnv
+    agent = agent_cls(env.observation_space, env.action_space, config, seed=0)
+    buf = ReplayBuffer.for_spaces(env.observation_space, env.action_space, 100_000, seed=0)
+    for o, a, r, o2 in zip(*transitions(n_fill, discrete=agent_cls is DDQN)):
         buf.add(o, a, r, o2, False)
 
     def run(n):
@@ -74,18 +83,21 @@ def ours(agent_cls, config, n_fill: int):
 
 
 def sb3(algo: str, net_arch, n_fill: int):
-    from stable_baselines3 import SAC as SB3SAC, TD3 as SB3TD3
+    from stable_baselines3 import DQN as SB3DQN, SAC as SB3SAC, TD3 as SB3TD3
     from stable_baselines3.common.logger import configure
 
-    env = LatentEnv()
-    if algo == "sac":
+    env = DiscreteLatentEnv() if algo == "dqn" else LatentEnv()
+    if algo == "dqn":  # Huber loss, gradient norm clipped to 10 (SB3's defaults)
+        model = SB3DQN("MlpPolicy", env, learning_rate=1e-3, batch_size=BATCH, buffer_size=100_000,
+                       learning_starts=0, policy_kwargs=dict(net_arch=list(net_arch)), device="cpu", seed=0)
+    elif algo == "sac":
         model = SB3SAC("MlpPolicy", env, learning_rate=3e-4, batch_size=BATCH, buffer_size=100_000,
                        learning_starts=0, policy_kwargs=dict(net_arch=list(net_arch)), device="cpu", seed=0)
     else:
         model = SB3TD3("MlpPolicy", env, learning_rate=1e-3, batch_size=BATCH, buffer_size=100_000,
                        learning_starts=0, policy_delay=2, policy_kwargs=dict(net_arch=list(net_arch)), device="cpu", seed=0)
     model.set_logger(configure(None, []))
-    obs, act, rew, obs2 = transitions(n_fill)
+    obs, act, rew, obs2 = transitions(n_fill, discrete=algo == "dqn")
     for o, a, r, o2 in zip(obs, act, rew, obs2):
         model.replay_buffer.add(o[None], o2[None], a[None], np.array([r]), np.array([False]), [{}])
 
@@ -109,13 +121,18 @@ def main() -> None:
         "sb3_sac": sb3("sac", sac_arch, args.fill),
         "td3": ours(TD3, TD3Config(), args.fill),
         "sb3_td3": sb3("td3", td3_arch, args.fill),
+        "ddqn": ours(DDQN, DDQNConfig(), args.fill),
+        "ddqn_mse": ours(DDQN, DDQNConfig(loss="mse", max_grad_norm=None), args.fill),
+        "sb3_dqn": sb3("dqn", sac_arch, args.fill),
     }
     cpu, wall = rates(fns, args.updates, args.repeats)
     print(f"torch {torch.__version__}, {args.threads} thread(s), batch {BATCH}, best of {args.repeats} x {args.updates} updates")
     for name, mine, theirs in [("SAC 2019 vs SB3 SAC", "sac2019", "sb3_sac"),
                                ("SAC 2018 (paper) vs SB3 SAC", "sac2018", "sb3_sac"),
-                               ("TD3 vs SB3 TD3", "td3", "sb3_td3")]:
-        print(f"{name:28s} CPU time: ours {cpu[mine]:7.1f} upd/s  SB3 {cpu[theirs]:7.1f} upd/s  ratio {cpu[mine] / cpu[theirs]:5.2f}x"
+                               ("TD3 vs SB3 TD3", "td3", "sb3_td3"),
+                               ("DDQN vs SB3 DQN", "ddqn", "sb3_dqn"),
+                               ("DDQN, Huber+clip vs square", "ddqn", "ddqn_mse")]:
+        print(f"{name:28s} CPU time: {mine} {cpu[mine]:7.1f} upd/s  {theirs} {cpu[theirs]:7.1f} upd/s  ratio {cpu[mine] / cpu[theirs]:5.2f}x"
               f"   | wall: ratio {wall[mine] / wall[theirs]:5.2f}x")
 
 
