@@ -27,16 +27,20 @@ from drlurban.agents.loop import torch_threads
 SUPPORTED = ("ddqn", "td3", "sac")
 
 
+def _check_supported(agent) -> None:
+    if agent.name not in SUPPORTED:
+        raise ValueError(f"value_trace reads the critic of {list(SUPPORTED)}, not of {agent.name!r}")
+
+
 @torch.no_grad()
 def action_value(agent, obs, action) -> float:
     """Q(s, a) of one observation and action (see the module's docstring for which Q)."""
+    _check_supported(agent)
     if agent.name == "ddqn":
         return float(agent.q_values(obs)[int(action)])
-    if agent.name in ("td3", "sac"):
-        s, _ = agent.obs_tensor(obs)
-        a = torch.as_tensor(np.asarray(action, dtype=np.float32), device=s.device).reshape(1, -1)
-        return float(agent.q(torch.cat([s.flatten(1), a], dim=1)).min(dim=0).values.squeeze())
-    raise ValueError(f"value_trace reads the critic of {list(SUPPORTED)}, not of {agent.name!r}")
+    s, _ = agent.obs_tensor(obs)
+    a = torch.as_tensor(np.asarray(action, dtype=np.float32), device=s.device).reshape(1, -1)
+    return float(agent.q(torch.cat([s.flatten(1), a], dim=1)).min(dim=0).values.squeeze())
 
 
 def value_trace(agent, env, seed: int, gamma: float | None = None, max_steps: int | None = None) -> pd.DataFrame:
@@ -44,8 +48,7 @@ def value_trace(agent, env, seed: int, gamma: float | None = None, max_steps: in
     `step`, `action`, `q` (Q(s_t, a_t)), `return_to_go` (G_t with the agent's gamma unless
     `gamma` is given), `reward`, `speed` and `checkpoint` (the last one reached). The episode's
     ending is in `.attrs["termination"]`. Driven on one torch thread, as the evaluation."""
-    if agent.name not in SUPPORTED:
-        raise ValueError(f"value_trace reads the critic of {list(SUPPORTED)}, not of {agent.name!r}")
+    _check_supported(agent)  # before driving the env
     gamma = agent.config.gamma if gamma is None else gamma
     rows = []
     with torch_threads(1):
