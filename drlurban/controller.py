@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from drlurban.env import ACCELERATION_RANGE, DISCRETE_ACTIONS, STEERING_RANGE
+from drlurban.env import ACCELERATION_RANGE, STEERING_RANGE
 
 
 class RouteFollower:
@@ -79,10 +79,10 @@ class RouteFollower:
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     def act_discrete(self, env) -> int:
-        """The discrete action nearest to `act(env)`."""
+        """The discrete action of `env` (its `discrete_actions`) nearest to `act(env)`."""
         a = self.act(env)
         controls = np.array([a[0] * ACCELERATION_RANGE, a[1] * STEERING_RANGE])
-        table = np.array(DISCRETE_ACTIONS)
+        table = np.array(env.discrete_actions)
         scale = np.array([ACCELERATION_RANGE, STEERING_RANGE])
         return int(np.argmin((((table - controls) / scale) ** 2).sum(axis=1)))
 

@@ -16,7 +16,9 @@ Actions (the ego is highway-env's kinematic bicycle; no lane keeping helps it):
 - "discrete": Discrete(9), index = 3 i + j for acceleration (-3, 0, 3)[i] m/s^2 and
   steering (-0.3, 0, 0.3)[j] rad (see `DISCRETE_ACTIONS`): the corners, edge midpoints and
   centre of the continuous box. Positive steering turns the car clockwise on
-  highway-env's screen (x east, y south).
+  highway-env's screen (x east, y south). Other grids: the settings
+  "discrete_acceleration" and "discrete_steering" (values inside the continuous box;
+  index = len(steering) i + j), e.g. five steering levels (-0.3, -0.15, 0, 0.15, 0.3).
 
   The authors' gym-carla uses steering (-0.2, 0, 0.2), in CARLA's normalised steer. Read
   as radians here it cannot drive the task: holding the ring takes 0.21 rad and the
@@ -74,6 +76,8 @@ def default_config() -> dict:
     return {
         "scenario": "dense",  # "empty" | "dense"
         "action_type": "continuous",  # "continuous" | "discrete"
+        "discrete_acceleration": (-ACCELERATION_RANGE, 0.0, ACCELERATION_RANGE),  # [m/s^2], the grid of "discrete"
+        "discrete_steering": (-STEERING_RANGE, 0.0, STEERING_RANGE),  # [rad]
         "observation": "kinematic",  # see drlurban.observations.OBSERVATIONS
         "frame_skip": 4,  # k: ticks per decision
         "simulation_frequency": 10,  # [Hz]
@@ -101,6 +105,21 @@ def merge_config(base: dict, overrides: dict | None, where: str = "config") -> d
         else:
             merged[key] = copy.deepcopy(value)
     return merged
+
+
+def discrete_action_grid(acceleration, steering) -> tuple[tuple[float, float], ...]:
+    """(acceleration, steering) of each discrete action: the grid of the two value lists,
+    index = len(steering) i + j. Each list: distinct numbers inside the continuous box."""
+    grid = []
+    for name, values, limit in (("discrete_acceleration", acceleration, ACCELERATION_RANGE),
+                                ("discrete_steering", steering, STEERING_RANGE)):
+        ok = isinstance(values, (list, tuple)) and len(values) > 0 and all(
+            isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            and np.isfinite(v) and abs(v) <= limit for v in values)
+        if not ok or len(set(float(v) for v in values)) != len(values):
+            raise ValueError(f"{name} must be a non-empty list of distinct numbers in [-{limit}, {limit}], got {values!r}")
+        grid.append([float(v) for v in values])
+    return tuple((a, s) for a in grid[0] for s in grid[1])
 
 
 def _check_choice(name: str, value, accepted) -> None:
@@ -159,7 +178,7 @@ class RoundaboutTask(gym.Env):
         if self.config["action_type"] == "continuous":
             self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         else:
-            self.action_space = spaces.Discrete(len(DISCRETE_ACTIONS))
+            self.action_space = spaces.Discrete(len(self.discrete_actions))
         self.road = None
         self.ego = None
         self.observation = make_observation(self.config["observation"], self)
@@ -170,6 +189,8 @@ class RoundaboutTask(gym.Env):
         c = self.config
         _check_choice("scenario", c["scenario"], SCENARIOS)
         _check_choice("action_type", c["action_type"], ACTION_TYPES)
+        #: (acceleration [m/s^2], steering [rad]) of each discrete action, by index
+        self.discrete_actions = discrete_action_grid(c["discrete_acceleration"], c["discrete_steering"])
         _check_choice("observation", c["observation"], accepted_observations())
         _check_choice("off_route_shape", c["reward"]["off_route_shape"], OFF_ROUTE_SHAPES)
         limit = c["reward"]["speed_limit"]
@@ -250,9 +271,10 @@ class RoundaboutTask(gym.Env):
         if self.config["action_type"] == "discrete":
             if isinstance(action, np.ndarray) and action.shape == ():
                 action = action.item()
-            if not isinstance(action, (int, np.integer)) or not 0 <= action < len(DISCRETE_ACTIONS):
-                raise ValueError(f"discrete action must be an integer in [0, {len(DISCRETE_ACTIONS) - 1}], got {action!r}")
-            return DISCRETE_ACTIONS[int(action)]
+            n = len(self.discrete_actions)
+            if not isinstance(action, (int, np.integer)) or not 0 <= action < n:
+                raise ValueError(f"discrete action must be an integer in [0, {n - 1}], got {action!r}")
+            return self.discrete_actions[int(action)]
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,) or not np.all(np.isfinite(a)):
             raise ValueError(f"continuous action must be 2 finite numbers in [-1, 1], got {action!r}")

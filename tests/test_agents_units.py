@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from drlurban.agents import DDPG, DDQN, SAC, TD3, ReplayBuffer, SACConfig, TD3Config, load, make_config, summarize
-from drlurban.agents.cli import add_evaluate_parser, add_train_parser, env_kwargs_for, parse_overrides
+from drlurban.agents.cli import add_evaluate_parser, add_train_parser, env_kwargs_for, parse_env_overrides, parse_overrides
 from drlurban.agents.common import EnsembleMLP
 from drlurban.agents.ddqn import linear_epsilon, q_weighted_probabilities
 from drlurban.agents.td3 import exploration_sigma
@@ -319,6 +319,29 @@ def test_cli_parsers():
     assert env_kwargs_for("ddqn", "empty", None) == {"scenario": "empty", "action_type": "discrete", "observation": "latent"}
     assert env_kwargs_for("ddpg", "empty", None)["observation"] == "front"
     assert env_kwargs_for("td3", "dense", "kinematic") == {"scenario": "dense", "action_type": "continuous", "observation": "kinematic"}
+
+
+def test_train_env_overrides_reach_the_run_and_its_evaluation(tmp_path):
+    """`train --env` changes the task (here DDQN's discrete grid and a nested reward setting),
+    the run's config.json records it, and the saved agent acts on the changed action space."""
+    import json
+
+    from drlurban.__main__ import main
+
+    assert parse_env_overrides(["frame_skip=1", "reward.speed_limit=None", "reward.steering_weight=0"]) == {
+        "frame_skip": 1, "reward": {"speed_limit": None, "steering_weight": 0}}
+    with pytest.raises(argparse.ArgumentTypeError, match="'reward' and a key inside it"):
+        parse_env_overrides(["reward=1", "reward.speed_limit=2"])
+    run = tmp_path / "run"
+    main(["train", "--algo", "ddqn", "--scenario", "empty", "--observation", "kinematic", "--steps", "200",
+          "--run-dir", str(run), "--eval-every", "200", "--eval-steps", "20", "--no-progress", "--no-save-buffer",
+          "--env", "discrete_steering=(-0.3, -0.15, 0, 0.15, 0.3)", "--env", "reward.speed_limit=6"])
+    env_kwargs = json.loads((run / "config.json").read_text())["env_kwargs"]
+    assert env_kwargs["config"] == {"discrete_steering": [-0.3, -0.15, 0, 0.15, 0.3], "reward": {"speed_limit": 6}}
+    assert load(run).action_space.n == 15
+    with pytest.raises(ValueError, match="unknown config key 'frameskip'"):
+        main(["train", "--algo", "ddqn", "--scenario", "empty", "--observation", "kinematic", "--steps", "10",
+              "--run-dir", str(tmp_path / "bad"), "--no-progress", "--env", "frameskip=1"])
 
 
 # -- value trace ------------------------------------------------------------------------------

@@ -169,11 +169,22 @@ def test_discrete_actions_in_documented_order():
     assert env.action_to_controls(np.int64(6)) == (3.0, -0.3)
     with pytest.raises(ValueError, match=r"\[0, 8\]"):
         env.action_to_controls(9)
+    assert env.discrete_actions == DISCRETE_ACTIONS
     continuous = RoundaboutTask(action_type="continuous")
     assert continuous.action_to_controls(np.array([1.0, -1.0])) == (3.0, -0.3)
     assert continuous.action_to_controls(np.array([5.0, 0.5])) == (3.0, 0.15)
     with pytest.raises(ValueError, match="2 finite numbers"):
         continuous.action_to_controls(np.array([np.nan, 0.0]))
+
+
+def test_another_discrete_grid_orders_its_actions_like_the_default():
+    env = RoundaboutTask(action_type="discrete", config={"discrete_steering": (-0.3, -0.15, 0.0, 0.15, 0.3)})
+    assert env.action_space.n == 15
+    assert env.action_to_controls(0) == (-3.0, -0.3)
+    assert env.action_to_controls(8) == (0.0, 0.15)  # i = 1, j = 3: index 5 i + j
+    assert env.action_to_controls(14) == (3.0, 0.3)
+    with pytest.raises(ValueError, match=r"\[0, 14\]"):
+        env.action_to_controls(15)
 
 
 @pytest.mark.parametrize(
@@ -187,6 +198,9 @@ def test_discrete_actions_in_documented_order():
         ({"config": {"reward": {"off_route_shape": "cubic"}}}, "unknown off_route_shape 'cubic'.*'discrete'"),
         ({"config": {"traffic": {"rate": 1.0}}}, "unknown traffic key 'rate'.*'spawn_rate'"),
         ({"frame_skip": 0}, "frame_skip must be a positive integer, got 0"),
+        ({"config": {"discrete_steering": (0.0, 0.5)}}, r"discrete_steering must be .* in \[-0.3, 0.3\], got \(0.0, 0.5\)"),
+        ({"config": {"discrete_acceleration": (1.0, 1.0)}}, r"discrete_acceleration must be .*distinct.*got \(1.0, 1.0\)"),
+        ({"config": {"discrete_steering": []}}, r"discrete_steering must be a non-empty list"),
     ],
 )
 def test_bad_configuration_names_the_value_and_the_accepted_ones(kwargs, match):
@@ -294,8 +308,8 @@ def test_collisions_are_classified_by_the_other_cars_pose():
     assert info["collision"]["relative_position"][0] > 0
 
 
-def _follow_discretely(seed: int) -> dict:
-    env = RoundaboutTask(scenario="empty", action_type="discrete")
+def _follow_discretely(seed: int, **config) -> dict:
+    env = RoundaboutTask(scenario="empty", action_type="discrete", config=config)
     env.reset(seed=seed)
     follower = RouteFollower()
     for _ in range(500):
@@ -305,16 +319,13 @@ def _follow_discretely(seed: int) -> dict:
     return info
 
 
-def test_the_discrete_actions_can_drive_the_route(monkeypatch):
+def test_the_discrete_actions_can_drive_the_route():
     """The route follower rounded to the nearest discrete action reaches the goal of the empty
     roundabout: the 9 actions can hold the ring (it takes about 0.21 rad of steering). With the
     authors' gym-carla steering of 0.2 read as radians it leaves the road after the first exit."""
     for seed in range(4):
         info = _follow_discretely(seed)
         assert info["termination"] == "goal", (seed, info["termination"], info["checkpoint_name"])
-    gym_carla = tuple((a, s) for a in (-3.0, 0.0, 3.0) for s in (-0.2, 0.0, 0.2))
-    monkeypatch.setattr("drlurban.env.DISCRETE_ACTIONS", gym_carla)
-    monkeypatch.setattr("drlurban.controller.DISCRETE_ACTIONS", gym_carla)
     for seed in range(4):
-        info = _follow_discretely(seed)
+        info = _follow_discretely(seed, discrete_steering=(-0.2, 0.0, 0.2))
         assert (info["termination"], info["checkpoint_name"]) == ("off_road", "first_exit"), seed

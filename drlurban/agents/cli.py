@@ -2,11 +2,15 @@
 
     python -m drlurban train --algo sac --scenario dense --steps 100000 --seed 0
     python -m drlurban train --algo ddqn --scenario empty --set exploration=uniform
+    python -m drlurban train --algo ddqn --env "discrete_steering=(-0.3,-0.15,0,0.15,0.3)"
     python -m drlurban evaluate runs/sac-dense-s0 --episodes 50 --csv results.csv
 
 The env is `gymnasium.make("drlurban/Roundabout-v0", scenario=..., action_type=...,
 observation=...)`; DDQN gets discrete actions, the others continuous ones. The paper's agents
-observe the 64-d latent state by default, the DDPG baseline the front-view image.
+observe the 64-d latent state by default, the DDPG baseline the front-view image. `--env`
+overrides a setting of the task (drlurban.env.default_config; a dotted key reaches into a
+nested one, e.g. `--env reward.speed_limit=None`); the run's config.json records it and
+`evaluate` uses it.
 """
 
 from __future__ import annotations
@@ -42,6 +46,21 @@ def parse_overrides(pairs: list[str]) -> dict:
     return out
 
 
+def parse_env_overrides(pairs: list[str]) -> dict:
+    """["frame_skip=1", "reward.speed_limit=None"] -> {"frame_skip": 1, "reward": {"speed_limit": None}}
+    (checked by the env, which names an unknown key and the accepted ones)."""
+    out: dict = {}
+    for key, value in parse_overrides(pairs).items():
+        *parents, leaf = key.split(".")
+        node = out
+        for name in parents:
+            node = node.setdefault(name, {})
+            if not isinstance(node, dict):
+                raise argparse.ArgumentTypeError(f"--env sets {name!r} and a key inside it")
+        node[leaf] = value
+    return out
+
+
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("train", help="train an agent on the roundabout task",
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -57,6 +76,8 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, default=None, help="default: --eval-every")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override an agent config field (repeatable), e.g. --set exploration=uniform")
+    p.add_argument("--env", dest="env_overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a task setting (repeatable; dotted keys for nested ones), e.g. --env frame_skip=1")
     p.add_argument("--no-save-buffer", action="store_true", help="do not save the replay buffer with checkpoints")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true", help="continue the run in --run-dir")
@@ -77,9 +98,13 @@ def run_train(args: argparse.Namespace) -> Path:
         torch.set_num_threads(args.threads)
     run_dir = args.run_dir or f"runs/{args.algo}-{args.scenario}-s{args.seed}"
     overrides = parse_overrides(args.overrides)
+    env_kwargs = env_kwargs_for(args.algo, args.scenario, args.observation)
+    env_config = parse_env_overrides(args.env_overrides)
+    if env_config:
+        env_kwargs["config"] = env_config
     run = train(
         args.algo, ENV_ID, steps=args.steps, seed=args.seed, run_dir=run_dir,
-        env_kwargs=env_kwargs_for(args.algo, args.scenario, args.observation),
+        env_kwargs=env_kwargs,
         config=overrides or None, eval_every=args.eval_every, eval_steps=args.eval_steps,
         checkpoint_every=args.checkpoint_every, save_buffer=not args.no_save_buffer,
         resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress, device=args.device,
