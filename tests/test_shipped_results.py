@@ -14,6 +14,7 @@ from drlurban.route import CHECKPOINTS
 
 RESULTS = Path(__file__).resolve().parent.parent / "data" / "results"
 RUNS = sorted(p.parent for p in RESULTS.glob("*/summary.json"))
+SNAPSHOTS = sorted(p.parent for p in (RESULTS.parent / "snapshots").glob("*/summary.json"))
 
 
 def test_the_shipped_sac_agent_is_there():
@@ -35,6 +36,22 @@ def test_a_shipped_run_is_complete_and_its_summary_counts_its_episodes(run):
     assert list(episodes["seed"][:3]) == [episode_seed(summary["evaluation_seed"], EVAL_STREAM, i) for i in range(3)]
     progress = pd.read_csv(run / "progress.csv")
     assert progress["step"].iloc[-1] == job["steps"] and progress["step"].is_monotonic_increasing
+
+
+@pytest.mark.parametrize("snapshot", SNAPSHOTS, ids=[s.name for s in SNAPSHOTS])
+def test_a_snapshot_is_an_earlier_budget_of_a_shipped_run_and_repeats_its_episode(snapshot):
+    """data/snapshots/<run>-<k>k: the run at k thousand decisions, which stood before the goal
+    (notebook 09); evaluating it again drives its published episode."""
+    summary = json.loads((snapshot / "summary.json").read_text())
+    job = summary["job"]
+    run = RESULTS / f"{job['algo']}-{job['scenario']}-s{job['seed']}"
+    assert snapshot.name == f"{run.name}-{job['steps'] // 1000}k" and run in RUNS
+    assert job["steps"] < json.loads((run / "summary.json").read_text())["job"]["steps"]
+    published = pd.read_csv(snapshot / "episodes.csv").head(1)
+    again = pd.DataFrame(evaluate(snapshot, episodes=1, seed=summary["evaluation_seed"])["per_episode"])
+    for column in ("seed", "length", "checkpoint", "termination"):
+        assert list(again[column]) == list(published[column])
+    assert list(again["return"]) == pytest.approx(list(published["return"]), rel=1e-9)
 
 
 def test_evaluating_the_shipped_sac_agent_repeats_its_published_episodes():
