@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from drlurban.reproduce import Job, add_backend_arguments, make_runner
+from drlurban.reproduce import Job, SettingsChanged, add_backend_arguments, make_runner
 from drlurban.route import CHECKPOINTS
 
 DEFAULT_STEPS = 20_000
@@ -223,7 +223,10 @@ def _ablate(args) -> int:
     if missing:
         raise SystemExit(f"missing {missing}: the velocity variant needs its own VAE; make it with the commands "
                          "in data/vae-velocity/README.md, or leave the variant out (--only)")
-    outcomes = runner.run(jobs, args.results, args.work)
+    try:
+        outcomes = runner.run(jobs, args.results, args.work)
+    except SettingsChanged as error:
+        raise SystemExit(str(error)) from error
     print(format_summary(write_summary(args.results)))
     return 1 if any(isinstance(o, Exception) for o in outcomes.values()) else 0
 

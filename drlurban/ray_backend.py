@@ -18,7 +18,7 @@ from __future__ import annotations
 import collections
 from pathlib import Path
 
-from drlurban.reproduce import ATTEMPTS, Job, RunFailed, command_line, publish, split_published, train_and_evaluate
+from drlurban.reproduce import ATTEMPTS, Job, RunFailed, check_settings, command_line, publish, split_published, train_and_evaluate
 from drlurban.run_log import LOG_TAIL, log_path, log_tail
 
 RAY_MISSING = "the ray backend needs Ray: pip install -e '.[ray]' in the project's checkout (its pinned version)"
@@ -41,6 +41,7 @@ class RayRunner:
         from ray.util.queue import Queue
 
         results, work = Path(results), Path(work).absolute()
+        check_settings(jobs, results, work)
         outcomes: dict[str, dict | Exception]
         outcomes, todo = split_published(jobs, results)
         if not todo:

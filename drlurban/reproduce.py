@@ -9,7 +9,9 @@ A job's files are written into a staging folder and moved into place when comple
 summary last, so a half-written job is never read as finished, and finished jobs are
 skipped when the sweep is started again. An interrupted training resumes from its last
 checkpoint; a run that fails, or whose process dies, is reported with its log and tried
-once more.
+once more. A published run or a checkpoint made with other settings than its job's (an
+agent's default changed since) is neither skipped nor trained on: the runner stops and names
+the folders and settings (`check_settings`), and moves or deletes nothing.
 
 Results of a job `<algo>-<scenario>-s<seed>` under the results folder:
 `progress.csv` (the learning curve), `episodes.csv` (one row per evaluation episode),
@@ -65,6 +67,61 @@ class Job:
     def obs(self) -> str:
         return self.observation or ALGORITHM_OBSERVATIONS[self.algo]
 
+    def env_kwargs(self) -> dict:
+        """The keywords of the job's task env (gymnasium.make)."""
+        kwargs = {"scenario": self.scenario, "observation": self.obs,
+                  "action_type": "discrete" if self.algo == "ddqn" else "continuous"}
+        if self.env_config:
+            kwargs["config"] = self.env_config
+        return kwargs
+
+    def settings(self) -> dict:
+        """What the job's run is trained with, as its config.json records it: the agent's
+        whole config (defaults and overrides) and the env's keywords."""
+        from drlurban.agents import make_config
+
+        return json.loads(json.dumps({"config": asdict(make_config(self.algo, self.overrides or None)),
+                                      "env_kwargs": self.env_kwargs()}))
+
+
+class SettingsChanged(ValueError):
+    """A published run or a checkpoint of a job was made with other settings than the job's
+    (an agent's default changed since, say): it is neither skipped nor trained on."""
+
+
+def settings_changes(job: Job, run_folder: Path) -> list[str]:
+    """How the settings recorded in `run_folder/config.json` differ from the job's, one line
+    a setting ("config.gamma: 0.99 in the run, 0.95 now"); empty where they agree or where
+    the folder holds no config.json."""
+    path = Path(run_folder) / "config.json"
+    if not path.is_file():
+        return []
+    recorded, wanted = json.loads(path.read_text()), job.settings()
+    changes = []
+    for part in ("config", "env_kwargs"):
+        have, want = recorded.get(part, {}), wanted[part]
+        for key in sorted(set(have) | set(want)):
+            if have.get(key, "(unset)") != want.get(key, "(unset)"):
+                changes.append(f"{part}.{key}: {have.get(key, '(unset)')!r} in the run, {want.get(key, '(unset)')!r} now")
+    return changes
+
+
+def check_settings(jobs: list[Job], results: Path, work: Path) -> None:
+    """Raises SettingsChanged, naming each folder and setting, if a job's published run or
+    its run folder (checkpoints) was made with other settings than the job's. Nothing is
+    moved or deleted: the message says what to do."""
+    problems = []
+    for job in jobs:
+        for folder in (Path(results) / job.name, Path(work) / job.name):
+            changes = settings_changes(job, folder)
+            if changes:
+                problems.append(f"{folder}: " + "; ".join(changes))
+    if problems:
+        raise SettingsChanged(
+            "these runs were made with other settings than their jobs have now, so they can be neither "
+            "skipped as finished nor trained on; move them away (or choose other --results / --work "
+            "folders) to train the jobs anew:\n  " + "\n  ".join(problems))
+
 
 def plan(quick: bool = False, seeds: int = 3) -> list[Job]:
     """The paper's experiments: DDQN, TD3 and SAC on dense traffic (`seeds` seeds) and on the
@@ -102,6 +159,7 @@ def run_job(job: Job, results: Path, work: Path, threads: int = 1, progress: boo
     budget is trained on (from its checkpoint, if the run folder is still there) and
     replaced once the new results are complete.
     """
+    check_settings([job], results, work)
     summary = published(job, results)
     if summary is not None:
         return summary
@@ -123,10 +181,7 @@ def train_and_evaluate(job: Job, work: Path, *, command: str | None = None, atte
     log.write(attempt_line(attempt, ATTEMPTS))
     try:
         torch.set_num_threads(threads)
-        env_kwargs = {"scenario": job.scenario, "observation": job.obs,
-                      "action_type": "discrete" if job.algo == "ddqn" else "continuous"}
-        if job.env_config:
-            env_kwargs["config"] = job.env_config
+        env_kwargs = job.env_kwargs()
         start = time.time()
         trained = _trained_steps(run_dir)
         if trained < job.steps:  # a run trained to its budget (stopped while evaluating) is only evaluated
@@ -236,6 +291,7 @@ class LocalRunner:
 
     def run(self, jobs: list[Job], results: Path, work: Path) -> dict[str, dict | Exception]:
         results, work = Path(results), Path(work)
+        check_settings(jobs, results, work)
         outcomes: dict[str, dict | Exception]
         outcomes, todo = split_published(jobs, results)
         waiting = [(job, 1) for job in todo]
@@ -366,7 +422,10 @@ def _reproduce(args) -> int:
             raise SystemExit(f"--only {args.only!r} matches no job; jobs: {[j.name for j in plan(args.quick, args.seeds)]}")
     results = args.results or (Path("runs/quick-results") if args.quick else Path("data/results"))
     work = args.work / ("quick" if args.quick else "full")
-    outcomes = runner.run(jobs, results, work)
+    try:
+        outcomes = runner.run(jobs, results, work)
+    except SettingsChanged as error:
+        raise SystemExit(str(error)) from error
     failed = [name for name, outcome in outcomes.items() if isinstance(outcome, Exception)]
     _print_table(results, "dense")
     return 1 if failed else 0

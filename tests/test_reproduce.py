@@ -15,7 +15,7 @@ import pytest
 from sweeps import KillAtFirstCheckpoint, assert_same_results, tiny_job
 
 from drlurban.__main__ import main
-from drlurban.reproduce import LocalRunner, RunFailed, make_runner, plan, run_job
+from drlurban.reproduce import LocalRunner, RunFailed, SettingsChanged, make_runner, plan, run_job
 from drlurban.run_log import log_path
 from drlurban.results_table import (bootstrap_mean, curve_folders, failure_table, format_failures, format_table, load_runs,
                                     success_table, wilson)
@@ -124,6 +124,27 @@ def test_run_job_publishes_complete_results_and_skips_finished_ones(tmp_path):
     extended = run_job(longer, results, work)
     assert extended["job"]["steps"] == 400
     assert int(pd.read_csv(folder / "progress.csv")["step"].iloc[-1]) == 400
+
+
+def test_runs_made_with_other_settings_are_neither_skipped_nor_trained_on(tmp_path):
+    """After an agent's default (or a job's override) changes, its published run and its
+    checkpoints no longer belong to the job: the runner refuses, naming folder and setting,
+    and leaves both as they are."""
+    job = tiny_job()
+    results, work = tmp_path / "results", tmp_path / "work"
+    run_job(job, results, work)
+    published = {p.name: p.read_bytes() for p in (results / job.name).iterdir()}
+    changed = replace(job, overrides={**job.overrides, "batch_size": 16})
+    for attempt in (lambda: run_job(changed, results, work), lambda: LocalRunner(workers=1).run([changed], results, work),
+                    lambda: run_job(replace(changed, steps=400), results, work)):
+        with pytest.raises(SettingsChanged, match=r"results/sac-empty-s0: config.batch_size: 32 in the run, 16 now") as error:
+            attempt()
+        assert "work/sac-empty-s0: config.batch_size: 32 in the run, 16 now" in str(error.value)
+        assert "move them away" in str(error.value)
+    assert {p.name: p.read_bytes() for p in (results / job.name).iterdir()} == published
+    other_task = replace(job, env_config={"frame_skip": 2})
+    with pytest.raises(SettingsChanged, match=r"env_kwargs.config: '\(unset\)' in the run, \{'frame_skip': 2\} now"):
+        run_job(other_task, results, work)
 
 
 def test_a_killed_local_run_is_reported_and_resumed_and_a_failing_one_tried_once_more(tmp_path, capfd):
