@@ -18,6 +18,9 @@ Comparisons (SAC unless said):
   the plain squared TD error. The squared error's Q values diverged after about 50k
   decisions in our first reproduction, so this one needs a longer budget than the default
   (`--steps 100000`);
+- `ddqn_discount`: DDQN discounting with gamma = 0.95 (our default, the paper gives none)
+  against 0.99; the difference showed from about 100k decisions on (drlurban/agents/ddqn.py),
+  so this one too needs a longer budget (`--steps 200000`);
 - `td3_exploration`: TD3's noise schedule (paper eq. 17) against constant Gaussian noise;
 - `velocity`: the bird-view with the history only (the paper's) against boxes stretched by
   each vehicle's speed (`velocity_horizon` = 1 s, see drlurban.birdview), with its own VAE
@@ -72,6 +75,7 @@ VARIANTS = {v.algo + "-" + v.name: v for v in [
     Variant("ddqn", "base"),
     Variant("ddqn", "uniform", agent_config={"exploration": "uniform"}),
     Variant("ddqn", "mse", agent_config={"loss": "mse", "max_grad_norm": None}),
+    Variant("ddqn", "gamma099", agent_config={"gamma": 0.99}),
     Variant("td3", "base"),
     Variant("td3", "gaussian", agent_config={"exploration": "gaussian"}),
 ]}
@@ -84,6 +88,7 @@ COMPARISONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "frame_skip": ("frame skip k = 4 (paper) vs 1 vs 10", ("sac-base", "sac-k1", "sac-k10")),
     "ddqn_exploration": ("DDQN: Q-weighted draw (paper) vs uniform epsilon-greedy", ("ddqn-base", "ddqn-uniform")),
     "ddqn_stability": ("DDQN: Huber loss + gradient clip 10 (DQN's, ours) vs squared TD error", ("ddqn-base", "ddqn-mse")),
+    "ddqn_discount": ("DDQN: gamma 0.95 (ours; the paper gives none) vs 0.99", ("ddqn-base", "ddqn-gamma099")),
     "td3_exploration": ("TD3: noise schedule eq. 17 (paper) vs constant Gaussian", ("td3-base", "td3-gaussian")),
     "velocity": ("bird-view: history only (paper) vs speed-stretched boxes", ("sac-base", "sac-velocity")),
 }

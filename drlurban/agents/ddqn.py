@@ -20,6 +20,15 @@ Paper (Chen, Yuan, Tomizuka 2019), Sec. III-A, IV-B and IV-C:
   stable-baselines3's DQN). With the plain square (`loss="mse"`, `max_grad_norm=None`) the
   Q values of our first reproduction runs diverged after about 50k decisions, to tens of
   times any return an episode can earn (the `ddqn_stability` ablation compares the two).
+* The discount: the paper gives no gamma. Ours is 0.95 for DDQN (TD3 and SAC keep 0.99).
+  With 0.99 DDQN's mean Q kept growing (to about 700 at 200k decisions in dense traffic, twice
+  the discounted return of a whole episode) and its greedy policy stood still where driving on
+  was worth more: a decision of standing costs only (1 - gamma) Q + 0.4 against driving on,
+  about 1 % of Q, so small errors in Q flip the choice. With 0.95 Q stayed near 210 and the
+  evaluations during training from 100k to 200k decisions, same seeds 0-2 and same
+  evaluation episodes, reached entrance / first / second exit in 77 / 48 / 24 % of the
+  episodes against 69 / 40 / 18 % (`scripts/compare_learning_curves.py`; the held-out
+  evaluation seeds were not used to choose). `gamma=0.99` gives the earlier setting.
 * The target follows the online network. The paper's DQN paragraph copies theta to theta'
   every tau steps; by default we use the soft update theta' <- tau theta + (1 - tau) theta'
   with tau = 0.005 each step, the authors' later setting. `tau=1.0,
@@ -54,7 +63,7 @@ from drlurban.agents.common import Agent, adam, mlp, polyak_
 class DDQNConfig:
     hidden_sizes: tuple[int, ...] = (256, 128, 64, 32)  # + the output layer: 5 dense layers
     learning_rate: float = 1e-3
-    gamma: float = 0.99
+    gamma: float = 0.95  # the paper gives none; see the module's docstring
     tau: float = 0.005
     target_update_interval: int = 1  # updates between target updates
     batch_size: int = 256
