@@ -68,9 +68,10 @@ class Job:
         return self.observation or ALGORITHM_OBSERVATIONS[self.algo]
 
     def env_kwargs(self) -> dict:
-        """The keywords of the job's task env (gymnasium.make)."""
-        kwargs = {"scenario": self.scenario, "observation": self.obs,
-                  "action_type": "discrete" if self.algo == "ddqn" else "continuous"}
+        """The keywords of the job's task env (gymnasium.make), as `train` makes them."""
+        from drlurban.agents.cli import env_kwargs_for
+
+        kwargs = env_kwargs_for(self.algo, self.scenario, self.obs)
         if self.env_config:
             kwargs["config"] = self.env_config
         return kwargs
