@@ -264,6 +264,26 @@ def test_save_load_round_trip(algo, tmp_path):
     np.testing.assert_array_equal(np.asarray(loaded.act(obs[0])), np.asarray(agent.act(obs[0])))
 
 
+def test_ddpg_update_flushes_subnormals_and_restores_the_default():
+    """The critic's weight decay leaves subnormal weights (ddpg.py), on which CPU kernels run
+    9 times slower: the update's arithmetic reads and writes them as zero, and subnormals are
+    kept again after it (torch's default)."""
+    img = gym.spaces.Box(0, 255, (16, 16, 3), np.uint8)
+    batch = {**random_batch(8), "obs": torch.randint(0, 256, (8, 16, 16, 3), dtype=torch.uint8),
+             "next_obs": torch.randint(0, 256, (8, 16, 16, 3), dtype=torch.uint8)}
+    agent = DDPG(img, ACTION, seed=0)
+    subnormal = torch.tensor([1e-39])
+    seen = []
+    agent.critic.register_forward_hook(lambda *_: seen.append((subnormal * 1.0).item()))
+    agent.update(batch)
+    assert seen and all(value == 0.0 for value in seen)  # flushed in each critic pass of the update
+    assert (subnormal * 1.0).item() == pytest.approx(1e-39, rel=1e-3)  # kept outside it
+    agent.act(np.zeros((16, 16, 3), np.uint8))
+    seen.clear()
+    agent.critic(batch["obs"], batch["action"])
+    assert seen == [pytest.approx(1e-39, rel=1e-3)]
+
+
 def test_agents_refuse_wrong_spaces():
     with pytest.raises(ValueError):
         SAC(LATENT, gym.spaces.Box(-3.0, 3.0, (2,), np.float32))

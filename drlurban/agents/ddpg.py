@@ -25,10 +25,19 @@ hyper-parameters as in" Lillicrap et al. Their pixel settings, which we follow:
 
 Lillicrap et al. stacked 3 frames with an action repeat of 3; the task env repeats each
 action 4 frames (frame skip) and returns one frame, which we feed as is.
+
+Speed: the critic's L2 weight decay shrinks the weights that get no gradient (those of dead
+units) geometrically, to subnormal floats (below 1.2e-38) after some 20k updates: at 25k
+half of the critic's first dense layer was subnormal, and CPU convolutions and matrix
+products on subnormals run about 9 times slower (an update took 219 ms instead of 25 ms,
+one thread). `update` therefore runs with subnormals flushed to zero
+(`torch.set_flush_denormal`, for the calling thread; with one torch thread that is every
+operation of the update), which changes no value of 1.2e-38 or more.
 """
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +65,17 @@ class DDPGConfig:
     learning_starts: int = 0  # Lillicrap et al. explore with the OU noise from the start
     ou_theta: float = 0.15
     ou_sigma: float = 0.2
+
+
+@contextmanager
+def subnormals_flushed():
+    """Subnormal floats read and computed as zero within the block (this thread; off after it,
+    torch's default)."""
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
 
 
 class ConvEncoder(nn.Module):
@@ -167,6 +187,10 @@ class DDPG(Agent):
 
     # -- learning -----------------------------------------------------------------------------
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        with subnormals_flushed():  # see the module's docstring: 9x faster once weights decay
+            return self._update(batch)
+
+    def _update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         c = self.config
         s, a, r, s2, d = batch["obs"], batch["action"], batch["reward"], batch["next_obs"], batch["terminated"]
 
