@@ -18,17 +18,19 @@ torch.set_num_threads(1)
 
 TINY = {
     "ddqn": {"hidden_sizes": (32, 16), "batch_size": 16, "learning_starts": 40, "epsilon_decay_steps": 200},
+    "ddqn_3step": {"hidden_sizes": (32, 16), "batch_size": 16, "learning_starts": 40, "epsilon_decay_steps": 200, "n_step": 3},
     "td3": {"policy_hidden": (16, 16), "q_hidden": (16, 16), "batch_size": 16, "learning_starts": 40, "delta": (0.5,)},
     "sac": {"hidden_sizes": (32, 16), "batch_size": 16, "learning_starts": 40},
     "sac2019": {"variant": "2019", "hidden_sizes": (32, 16), "batch_size": 16, "learning_starts": 40},
     "ddpg": {"conv_channels": (4, 4, 4), "hidden_sizes": (16, 16), "batch_size": 8},
 }
 ENVS = {"ddqn": lambda: Reach1D(discrete=True), "td3": Reach1D, "sac": Reach1D, "ddpg": BrightnessImage}
+ALGO = {name: name for name in ENVS} | {"sac2019": "sac", "ddqn_3step": "ddqn"}  # the algorithm of each TINY setting
 NOT_REPEATABLE = {"wall_time", "sps"}
 
 
 def tiny_run(name, run_dir, steps, **kw):
-    algo = "sac" if name == "sac2019" else name
+    algo = ALGO[name]
     kw = {"eval_every": 60, "eval_steps": 16, "progress": False, **kw}
     return train(algo, ENVS[algo], steps=steps, seed=7, run_dir=run_dir, config=TINY[name], **kw)
 
@@ -54,7 +56,7 @@ def test_same_seed_same_learning_curve(name, tmp_path):
     b = tiny_run(name, tmp_path / "b", 180)
     assert len(curve(a)) == 3 and curve(a) == curve(b)
     assert_same_weights(weights(a), weights(b))
-    c = train("sac" if name == "sac2019" else name, ENVS["sac" if name == "sac2019" else name], steps=180, seed=8,
+    c = train(ALGO[name], ENVS[ALGO[name]], steps=180, seed=8,
               run_dir=tmp_path / "c", config=TINY[name], eval_every=60, eval_steps=16, progress=False)
     assert curve(c) != curve(a)
 

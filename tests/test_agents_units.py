@@ -3,6 +3,7 @@ target, the Q-weighted exploration, the SAC losses, save/load, the buffer, the C
 
 import argparse
 import math
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -11,6 +12,7 @@ import torch
 
 from drlurban.agents import DDPG, DDQN, SAC, TD3, ReplayBuffer, SACConfig, TD3Config, load, make_config, summarize
 from drlurban.agents.cli import add_evaluate_parser, add_train_parser, env_kwargs_for, parse_env_overrides, parse_overrides
+from drlurban.agents.buffer import NStepTransitions
 from drlurban.agents.common import EnsembleMLP
 from drlurban.agents.ddqn import linear_epsilon, q_weighted_probabilities
 from drlurban.agents.td3 import exploration_sigma
@@ -132,8 +134,25 @@ def test_ddqn_max_grad_norm_bounds_the_step():
     assert steps[1.0] == pytest.approx(1.0, rel=1e-4)
 
 
+def test_ddqn_dueling_head_splits_value_and_advantage():
+    """Q(s, a) = V(s) + A(s, a) - mean_b A(s, b), five dense layers as the plain network."""
+    agent = DDQN(LATENT, gym.spaces.Discrete(9), make_config("ddqn", {"dueling": True}), seed=0)
+    net = agent.q
+    x = torch.randn(5, 64)
+    with torch.no_grad():
+        q, v, a = net(x), net.value(net.trunk(x)), net.advantage(net.trunk(x))
+    torch.testing.assert_close(q, v + a - a.mean(dim=1, keepdim=True))
+    torch.testing.assert_close(q.mean(dim=1, keepdim=True), v)
+    linear = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linear] == [(64, 256), (256, 128), (128, 64), (64, 32), (32, 1), (64, 32), (32, 9)]
+    agent.update(random_batch(16, discrete=9))  # trains and keeps the target in step
+    assert set(agent.q_target.state_dict()) == set(agent.q.state_dict())
+
+
 @pytest.mark.parametrize("config, message", [({"loss": "l1"}, "'l1'"), ({"max_grad_norm": 0.0}, "0.0"),
-                                             ({"exploration": "boltzmann"}, "'boltzmann'")])
+                                             ({"exploration": "boltzmann"}, "'boltzmann'"),
+                                             ({"dueling": True, "hidden_sizes": (32,)}, r"\(32,\)"),
+                                             ({"dueling": "true"}, "'true'")])
 def test_ddqn_refuses_bad_settings(config, message):
     with pytest.raises(ValueError, match=message):
         DDQN(LATENT, gym.spaces.Discrete(3), make_config("ddqn", config))
@@ -309,6 +328,67 @@ def test_buffer_ring_and_state():
     assert img.obs.dtype == np.uint8 and img.obs.shape == (2, 64, 64, 3)
     disc = ReplayBuffer.for_spaces(LATENT, gym.spaces.Discrete(9), capacity=2)
     assert disc.actions.dtype == np.int64 and disc.actions.shape == (2,)
+
+
+def written(buf):
+    """The buffer's transitions in the order written: (s, a, r, s', d, h), states by their first entry."""
+    return [(buf.obs[i, 0], int(buf.actions[i]), pytest.approx(float(buf.rewards[i])), buf.next_obs[i, 0],
+             bool(buf.terminated[i]), int(buf.horizons[i])) for i in range(len(buf))]
+
+
+@pytest.mark.parametrize("end", ["terminated", "truncated"])
+def test_n_step_transitions_by_hand(end):
+    """n = 3, gamma 0.5, an episode of 4 steps s0..s3 -> s4 with rewards 1, 2, 4, 8: two full
+    3-step transitions, then the last two sum their rewards to the episode's end."""
+    buf = ReplayBuffer.for_spaces(gym.spaces.Box(-9, 9, (1,), np.float32), gym.spaces.Discrete(3), capacity=10)
+    writer = NStepTransitions(buf, n=3, gamma=0.5)
+    for t, r in enumerate([1.0, 2.0, 4.0, 8.0]):
+        last = t == 3
+        writer.add(np.full(1, t), t % 3, r, np.full(1, t + 1), terminated=last and end == "terminated", episode_over=last)
+        if t < 2:
+            assert len(buf) == 0 and len(writer.pending) == t + 1  # waiting for n rewards
+    d = end == "terminated"
+    assert written(buf) == [
+        (0, 0, 1 + 0.5 * 2 + 0.25 * 4, 3, False, 3),
+        (1, 1, 2 + 0.5 * 4 + 0.25 * 8, 4, d, 3),
+        (2, 2, 4 + 0.5 * 8, 4, d, 2),
+        (3, 0, 8, 4, d, 1),
+    ]
+    assert not writer.pending
+    batch = buf.sample(8)
+    assert set(batch["horizon"].tolist()) <= {1.0, 2.0, 3.0}
+
+
+def test_one_step_transitions_are_the_plain_ones():
+    plain = ReplayBuffer.for_spaces(gym.spaces.Box(-9, 9, (1,), np.float32), ACTION, capacity=10)
+    via = ReplayBuffer.for_spaces(gym.spaces.Box(-9, 9, (1,), np.float32), ACTION, capacity=10)
+    writer = NStepTransitions(via, n=1, gamma=0.99)
+    for t in range(5):
+        a, r, done = np.full(2, t / 10, np.float32), 0.1 * t + 0.3, t == 4
+        plain.add(np.full(1, t), a, r, np.full(1, t + 1), done)
+        writer.add(np.full(1, t), a, r, np.full(1, t + 1), done, episode_over=done)
+    for key in ("obs", "actions", "rewards", "next_obs", "terminated", "horizons"):
+        np.testing.assert_array_equal(getattr(via, key), getattr(plain, key))
+
+
+@pytest.mark.parametrize("n", [0, 2.0, "3"])
+def test_n_step_refuses_bad_n(n):
+    with pytest.raises(ValueError, match=re.escape(repr(n))):
+        NStepTransitions(ReplayBuffer.for_spaces(LATENT, ACTION, capacity=2), n=n, gamma=0.9)
+    with pytest.raises(ValueError, match="n_step"):
+        DDQN(LATENT, gym.spaces.Discrete(3), make_config("ddqn", {"n_step": n}))
+
+
+def test_ddqn_n_step_target_discounts_by_the_horizon():
+    """y = r + gamma^h (1 - d) Q'(s', argmax Q(s'))."""
+    obs_space = gym.spaces.Box(0, 1, (3,), np.float32)
+    agent = DDQN(obs_space, gym.spaces.Discrete(3), make_config("ddqn", {"n_step": 3}))
+    online = np.array([[1.0, 5.0, 2.0], [0.0, 0.0, 9.0], [3.0, 1.0, 2.0]])
+    target = np.array([[7.0, 4.0, 0.0], [1.0, 8.0, 6.0], [0.5, 2.5, 3.5]])
+    agent.q, agent.q_target = table_net(online), table_net(target)
+    g = agent.config.gamma
+    y = agent.td_target(torch.tensor([1.0, -1.0, 0.5]), torch.eye(3), torch.tensor([0.0, 0.0, 1.0]), torch.tensor([3.0, 1.0, 2.0]))
+    np.testing.assert_allclose(y.numpy(), [1.0 + g**3 * 4.0, -1.0 + g * 6.0, 0.5], rtol=1e-6)
 
 
 # -- evaluation summary and command line ----------------------------------------------------------

@@ -33,6 +33,12 @@ Paper (Chen, Yuan, Tomizuka 2019), Sec. III-A, IV-B and IV-C:
   every tau steps; by default we use the soft update theta' <- tau theta + (1 - tau) theta'
   with tau = 0.005 each step, the authors' later setting. `tau=1.0,
   target_update_interval=N` gives the hard copy every N updates.
+* Two options beyond the paper, off by default (the measurements in the README's results):
+  `n_step=n` regresses onto n-step targets (Sutton, 1988; one of Rainbow's parts, Hessel et
+  al., 2018), y = r_t + gamma r_{t+1} + ... + gamma^(n-1) r_{t+n-1} + gamma^n Q(s_{t+n},
+  argmax_a' Q(s_{t+n}, a'; theta); theta'), the transitions written so by the training loop
+  (`buffer.NStepTransitions`); `dueling=True` splits the last hidden layer into a value and
+  an advantage stream (`DuelingQ`, Wang et al., 2016).
 * Exploration: epsilon-greedy, except that "the random actions are sampled according to each
   action's Q values, where actions with bigger Q values will be sampled more frequently". The
   paper gives no formula; ours is a softmax over the Q values of the state, normalised to
@@ -54,6 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn as nn
 import torch.nn.functional as F
 
 from drlurban.agents.common import Agent, adam, mlp, polyak_
@@ -76,10 +83,30 @@ class DDQNConfig:
     temperature: float = 1.0  # kappa
     loss: str = "huber"  # "huber": DQN's clipped error | "mse": the squared TD error
     max_grad_norm: float | None = 10.0  # clip the gradient's norm to this before each step (None: no clip)
+    dueling: bool = False  # True: the last hidden layer splits into a value and an advantage stream
+    n_step: int = 1  # rewards summed in a target before it bootstraps (1: the paper's one-step target)
 
 
 #: the regression loss of Q(s, a; theta) onto y, by name
 LOSSES = {"mse": F.mse_loss, "huber": F.smooth_l1_loss}
+
+
+class DuelingQ(nn.Module):
+    """Q(s, a) = V(s) + A(s, a) - mean_b A(s, b) (Wang et al., 2016), with the same layers as
+    the plain network: the hidden layers but the last are shared, the last hidden layer and
+    the output are one stream for V and one for A (so still 5 dense layers deep)."""
+
+    def __init__(self, sizes: tuple[int, ...]):
+        super().__init__()
+        *trunk, last_hidden, n_actions = sizes
+        self.trunk = nn.Sequential(mlp(trunk), nn.ReLU())
+        self.value = mlp((trunk[-1], last_hidden, 1))
+        self.advantage = mlp((trunk[-1], last_hidden, n_actions))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.trunk(x)
+        a = self.advantage(h)
+        return self.value(h) + a - a.mean(dim=1, keepdim=True)
 
 
 def q_weighted_probabilities(q: np.ndarray, temperature: float = 1.0) -> np.ndarray:
@@ -114,8 +141,15 @@ class DDQN(Agent):
             raise ValueError(f"max_grad_norm must be a positive number or None, got {c.max_grad_norm!r}")
         n_obs, n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
         sizes = (n_obs, *c.hidden_sizes, n_actions)
-        self.q = mlp(sizes).to(self.device)  # Q(s, .; theta)
-        self.q_target = mlp(sizes).to(self.device)  # Q(s, .; theta')
+        if not (isinstance(c.n_step, int) and c.n_step >= 1):
+            raise ValueError(f"n_step must be an integer >= 1, got {c.n_step!r}")
+        if not isinstance(c.dueling, bool):
+            raise ValueError(f"dueling must be True or False, got {c.dueling!r}")
+        if c.dueling and len(c.hidden_sizes) < 2:
+            raise ValueError(f"dueling needs at least 2 hidden layers (a shared one and the streams), got hidden_sizes={c.hidden_sizes!r}")
+        network = DuelingQ if c.dueling else mlp
+        self.q = network(sizes).to(self.device)  # Q(s, .; theta)
+        self.q_target = network(sizes).to(self.device)  # Q(s, .; theta')
         self.q_target.load_state_dict(self.q.state_dict())
         self.q_target.requires_grad_(False)
         self.nets.update(dict(q=self.q, q_target=self.q_target))
@@ -150,17 +184,19 @@ class DDQN(Agent):
         return int(self.rng.choice(n, p=p))
 
     @torch.no_grad()
-    def td_target(self, r: torch.Tensor, s2: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
-        """y = r + gamma (1 - d) Q(s', argmax_a' Q(s', a'; theta); theta')."""
+    def td_target(self, r: torch.Tensor, s2: torch.Tensor, d: torch.Tensor, h: torch.Tensor | None = None) -> torch.Tensor:
+        """y = r + gamma^h (1 - d) Q(s', argmax_a' Q(s', a'; theta); theta'), h = 1 but for
+        n-step transitions (r then sums h rewards, s' is h steps on)."""
         a_star = self.q(s2).argmax(dim=1, keepdim=True)  # selected by the online network
-        return r + self.config.gamma * (1.0 - d) * self.q_target(s2).gather(1, a_star).squeeze(1)  # valued by the target
+        discount = self.config.gamma if h is None or self.config.n_step == 1 else self.config.gamma**h
+        return r + discount * (1.0 - d) * self.q_target(s2).gather(1, a_star).squeeze(1)  # valued by the target
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         c = self.config
         s, a, r = batch["obs"].flatten(1), batch["action"].long(), batch["reward"]
         s2, d = batch["next_obs"].flatten(1), batch["terminated"]
 
-        y = self.td_target(r, s2, d)
+        y = self.td_target(r, s2, d, batch.get("horizon"))
         q_sa = self.q(s).gather(1, a.unsqueeze(1)).squeeze(1)  # Q(s, a; theta)
         loss = LOSSES[c.loss](q_sa, y)
 

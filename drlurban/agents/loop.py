@@ -56,7 +56,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from drlurban.agents.buffer import ReplayBuffer
+from drlurban.agents.buffer import NStepTransitions, ReplayBuffer
 from drlurban.agents.ddpg import DDPG
 from drlurban.agents.ddqn import DDQN
 from drlurban.agents.sac import SAC
@@ -243,7 +243,7 @@ def _atomic_save(obj, path: Path) -> None:
 def _save_buffer(buffer: ReplayBuffer, path: Path) -> None:
     state = buffer.state_dict(include_data=True)
     tmp = path.with_name("buffer.tmp.npz")
-    np.savez(tmp, **{k: state[k] for k in ("obs", "next_obs", "actions", "rewards", "terminated")})
+    np.savez(tmp, **{k: state[k] for k in ("obs", "next_obs", "actions", "rewards", "terminated", "horizons")})
     os.replace(tmp, path)
 
 
@@ -342,6 +342,7 @@ def train(
     eval_env_ = _prepare(make_eval_env())
     agent = ALGOS[algo](train_env.observation_space, train_env.action_space, cfg, seed=seed, device=device)
     buffer = ReplayBuffer.for_spaces(train_env.observation_space, train_env.action_space, cfg.buffer_size, seed=seed + 1)
+    transitions = NStepTransitions(buffer, getattr(cfg, "n_step", 1), getattr(cfg, "gamma", 1.0))
     rng = np.random.default_rng([seed, 2])  # the initial random actions
 
     columns = _csv_columns(agent)
@@ -367,6 +368,7 @@ def train(
         random.setstate(ckpt["rng"]["python"])
         if ckpt.get("env") is not None:
             obs, t_p, ep_return = ckpt["obs"], ckpt["episode_step"], ckpt["episode_return"]
+            transitions.pending.extend(ckpt.get("pending", []))
         else:
             warnings.warn("the training env was not saved: resuming with a new episode", stacklevel=2)
             obs, _ = train_env.reset(seed=episode_seed(seed, TRAIN_STREAM, episodes))
@@ -388,6 +390,7 @@ def train(
         _atomic_save({
             "algo": algo, "config": dataclasses.asdict(cfg), "seed": seed,
             "step": t, "episodes": episodes, "episode_step": t_p, "episode_return": ep_return, "obs": obs,
+            "pending": list(transitions.pending),
             "train_returns": list(train_returns), "loss_sums": dict(loss_sums), "loss_counts": dict(loss_counts),
             "wall_time": wall_offset + time.perf_counter() - start,
             "agent": agent.state_dict(), "buffer": buffer_meta,
@@ -433,7 +436,7 @@ def train(
             else:
                 action = agent.explore(obs, step=t, episode_step=t_p)
             next_obs, reward, terminated, truncated, _ = train_env.step(action)
-            buffer.add(obs, action, float(reward), next_obs, terminated)
+            transitions.add(obs, action, float(reward), next_obs, terminated, episode_over=terminated or truncated)
             obs, ep_return, t_p = next_obs, ep_return + float(reward), t_p + 1
 
             if t >= cfg.learning_starts and len(buffer) >= cfg.batch_size:
