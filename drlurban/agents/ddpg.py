@@ -27,10 +27,10 @@ Lillicrap et al. stacked 3 frames with an action repeat of 3; the task env repea
 action 4 frames (frame skip) and returns one frame, which we feed as is.
 
 Speed: the critic's L2 weight decay shrinks the weights that get no gradient (those of dead
-units) geometrically, to subnormal floats (below 1.2e-38) after some 20k updates: at 25k
-half of the critic's first dense layer was subnormal, and CPU convolutions and matrix
-products on subnormals run about 9 times slower (an update took 219 ms instead of 25 ms,
-one thread). `update` therefore runs with subnormals flushed to zero
+units) until they are subnormal floats (below 1.2e-38): at 25k updates of the empty-roundabout
+run, half of the critic's first dense layer and 23 % of its first convolution's weights were,
+and CPU arithmetic on subnormals is many times slower (an update of that critic took 219 ms
+instead of 25 ms, one thread). `update` therefore runs with subnormals flushed to zero
 (`torch.set_flush_denormal`, for the calling thread; with one torch thread that is every
 operation of the update), which changes no value of 1.2e-38 or more.
 """
@@ -187,7 +187,7 @@ class DDPG(Agent):
 
     # -- learning -----------------------------------------------------------------------------
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        with subnormals_flushed():  # see the module's docstring: 9x faster once weights decay
+        with subnormals_flushed():  # see the module's docstring: 9x faster once the weights decayed
             return self._update(batch)
 
     def _update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
