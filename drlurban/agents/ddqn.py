@@ -139,14 +139,14 @@ class DDQN(Agent):
             raise ValueError(f"loss must be one of {list(LOSSES)}, got {c.loss!r}")
         if c.max_grad_norm is not None and not c.max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be a positive number or None, got {c.max_grad_norm!r}")
-        n_obs, n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
-        sizes = (n_obs, *c.hidden_sizes, n_actions)
         if not (isinstance(c.n_step, int) and c.n_step >= 1):
             raise ValueError(f"n_step must be an integer >= 1, got {c.n_step!r}")
         if not isinstance(c.dueling, bool):
             raise ValueError(f"dueling must be True or False, got {c.dueling!r}")
         if c.dueling and len(c.hidden_sizes) < 2:
             raise ValueError(f"dueling needs at least 2 hidden layers (a shared one and the streams), got hidden_sizes={c.hidden_sizes!r}")
+        n_obs, n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
+        sizes = (n_obs, *c.hidden_sizes, n_actions)
         network = DuelingQ if c.dueling else mlp
         self.q = network(sizes).to(self.device)  # Q(s, .; theta)
         self.q_target = network(sizes).to(self.device)  # Q(s, .; theta')
