@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from drlurban.controller import RouteFollower
-from drlurban.env import RoundaboutTask
+from drlurban.task.controller import RouteFollower
+from drlurban.task.env import RoundaboutTask
 
 #: name -> (scenario, traffic overrides)
 SCENES = {

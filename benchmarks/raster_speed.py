@@ -30,8 +30,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import drlurban  # noqa: E402,F401
-from drlurban import birdview, frontview, raster  # noqa: E402
-from drlurban.controller import RouteFollower  # noqa: E402
+from drlurban.perception import birdview, frontview, raster  # noqa: E402
+from drlurban.task.controller import RouteFollower  # noqa: E402
 
 
 def timed(function) -> float:

@@ -17,9 +17,9 @@ import argparse
 import statistics
 import time
 
-from drlurban import simcheck
-from drlurban.fastsim import FAST
-from drlurban.scene import STOCK
+from drlurban.sim import lockstep as simcheck
+from drlurban.sim.fast import FAST
+from drlurban.sim.scene import STOCK
 
 
 def run_pair(seed: int, count: int, ticks: int, style: str) -> dict:

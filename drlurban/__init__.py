@@ -6,11 +6,17 @@ Importing the package registers the task with gymnasium as "drlurban/Roundabout-
 
 import gymnasium as _gym
 
+from drlurban.task import observations as _observations
+from drlurban.task.vocabulary import ENV_ID as _ENV_ID
+
 __version__ = "0.1.0"
 
-if "drlurban/Roundabout-v0" not in _gym.registry:
-    _gym.register(
-        id="drlurban/Roundabout-v0",
-        entry_point="drlurban.env:RoundaboutTask",
-        disable_env_checker=False,
-    )
+if _ENV_ID not in _gym.registry:
+    _gym.register(id=_ENV_ID, entry_point="drlurban.task.env:RoundaboutTask", disable_env_checker=False)
+
+# The task's observation types and its picture come from the stages after it; they are named
+# here, by entry point, and imported when first used (drlurban.task.observations).
+_observations.register("birdview", "drlurban.perception.birdview:BirdView")
+_observations.register("front", "drlurban.perception.frontview:FrontView")
+_observations.register("latent", "drlurban.vae.latent:LatentObservation")
+_observations.SCENE_RENDERER.setdefault("scene", "drlurban.perception.render:render_scene")

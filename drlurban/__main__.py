@@ -9,7 +9,8 @@ import sys
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m drlurban", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    from drlurban import ablations, demo, reproduce, vae_cli
+    from drlurban.experiments import ablations, demo, reproduce
+    from drlurban.vae import cli as vae_cli
     from drlurban.agents import cli as agents_cli
 
     demo.add_parser(commands)

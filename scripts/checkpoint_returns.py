@@ -17,8 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 import drlurban  # noqa: F401
-from drlurban.controller import RouteFollower
-from drlurban.route import CHECKPOINTS
+from drlurban.task.controller import RouteFollower
+from drlurban.task.route import CHECKPOINTS
 
 SEEDS = range(20)
 OUT = Path(__file__).resolve().parent.parent / "data" / "checkpoint_returns.json"

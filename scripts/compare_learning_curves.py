@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from drlurban.route import CHECKPOINTS
+from drlurban.task.route import CHECKPOINTS
 
 
 def block_means(run: Path, block: int, until: int | None) -> pd.DataFrame:

@@ -24,8 +24,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import drlurban  # noqa: E402,F401
-from drlurban.controller import RouteFollower  # noqa: E402
-from drlurban.frontview import FrontView  # noqa: E402
+from drlurban.task.controller import RouteFollower  # noqa: E402
+from drlurban.perception.frontview import FrontView  # noqa: E402
 
 
 def main() -> None:

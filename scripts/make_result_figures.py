@@ -25,9 +25,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from drlurban import plots  # noqa: E402
-from drlurban.ablations import COMPARISONS, summary_table  # noqa: E402
-from drlurban.results_table import curve_folders, load_runs, success_table  # noqa: E402
+from drlurban.experiments import plots  # noqa: E402
+from drlurban.experiments.ablations import COMPARISONS, summary_table  # noqa: E402
+from drlurban.experiments.results_table import curve_folders, load_runs, success_table  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"

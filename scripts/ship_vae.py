@@ -5,7 +5,7 @@
         --out data/vae-velocity --figure docs/vae_velocity_reconstructions.png
 
 Copies `vae.pt` and `vae.json` from the training run, saves 1000 images of the run's
-held-out split (the same seeded split `drlurban.vae_training.train` made, never trained on)
+held-out split (the same seeded split `drlurban.vae.training.train` made, never trained on)
 as `data/vae/held_out_sample.npz` for the notebooks, recomputes the per-layer IoU on that
 sample into `vae.json`, and draws originals above reconstructions into
 `docs/vae_reconstructions.png` (or --figure). Refuses to replace shipped weights unless --overwrite.
@@ -24,9 +24,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drlurban import birdview_dataset  # noqa: E402
-from drlurban.vae import load_weights  # noqa: E402
-from drlurban.vae_metrics import LAYER_GOALS, layer_iou  # noqa: E402
+from drlurban.vae import dataset as birdview_dataset  # noqa: E402
+from drlurban.vae.model import load_weights  # noqa: E402
+from drlurban.vae.metrics import LAYER_GOALS, layer_iou  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = 1000

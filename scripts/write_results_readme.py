@@ -18,7 +18,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from drlurban.results_table import (failure_table, format_failures, format_table, load_runs, markdown_table,  # noqa: E402
+from drlurban.experiments.results_table import (failure_table, format_failures, format_table, load_runs, markdown_table,  # noqa: E402
                                     success_table)
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,8 +12,8 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from drlurban.reproduce import Job
-from drlurban.run_log import ATTEMPT_LINE, log_path
+from drlurban.experiments.jobs import Job
+from drlurban.experiments.run_log import ATTEMPT_LINE, log_path
 
 WALL_CLOCK_COLUMNS = ["wall_time", "sps"]  # of progress.csv
 WALL_CLOCK_FIELDS = ["train_seconds_this_session"]  # of summary.json

@@ -8,9 +8,9 @@ import pandas as pd
 import pytest
 
 import drlurban  # noqa: F401  (registers the env)
-from drlurban.ablations import COMPARISONS, VARIANTS, format_summary, missing_inputs, plan, summary_table
-from drlurban.reward import default_reward_config, reward_terms
-from drlurban.vae import DEFAULT_WEIGHTS, resolve_weights
+from drlurban.experiments.ablations import COMPARISONS, VARIANTS, format_summary, missing_inputs, plan, summary_table
+from drlurban.task.reward import default_reward_config, reward_terms
+from drlurban.vae.model import DEFAULT_WEIGHTS, resolve_weights
 
 
 def test_without_the_speed_fold_r_v_is_the_speed():

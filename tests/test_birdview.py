@@ -18,8 +18,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import drlurban  # noqa: F401  (registers the env)
-from drlurban import raster
-from drlurban.birdview import BirdView, BirdViewConfig
+from drlurban.perception import raster
+from drlurban.perception.birdview import BirdView, BirdViewConfig
 from scenes import ahead, place
 
 NORTH = -np.pi / 2
@@ -228,7 +228,7 @@ def test_area_resize_matches_inter_area():
 
 
 def test_scene_picture_is_north_up(env):
-    from drlurban.render import render_scene
+    from drlurban.perception.render import render_scene
 
     far = (400.0, 400.0, 0.0)  # off the picture
     place(env, far)

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 import drlurban  # noqa: F401  (registers the env)
-from drlurban.controller import RouteFollower
-from drlurban.env import DISCRETE_ACTIONS, RoundaboutTask
-from drlurban.reward import default_reward_config, reward_terms
-from drlurban.route import CHECKPOINTS
+from drlurban.task.controller import RouteFollower
+from drlurban.task.env import DISCRETE_ACTIONS, RoundaboutTask
+from drlurban.task.reward import default_reward_config, reward_terms
+from drlurban.task.route import CHECKPOINTS
 
 
 def drive(env, controller, max_steps=600):
@@ -295,7 +295,7 @@ def test_render_gives_an_rgb_picture():
 
 
 def test_collisions_are_classified_by_the_other_cars_pose():
-    from drlurban.env import classify_collision
+    from drlurban.task.env import classify_collision
 
     assert classify_collision((4.5, 0.3), 0.1) == "rear_end"
     assert classify_collision((-4.5, -0.5), -0.2) == "hit_from_behind"

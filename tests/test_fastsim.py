@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from highway_env.road.road import Road, RoadNetwork
 
-from drlurban import simcheck
-from drlurban.env import RoundaboutTask
-from drlurban.fastsim import FAST, FastEgoVehicle, FastTrafficVehicle, FastRoad
-from drlurban.fastsim.lanes import LaneTable, LaneView
-from drlurban.fastsim.vehicles import clip
-from drlurban.scene import STOCK, Simulation, build_network
+from drlurban.sim import lockstep as simcheck
+from drlurban.task.env import RoundaboutTask
+from drlurban.sim.fast import FAST, FastEgoVehicle, FastTrafficVehicle, FastRoad
+from drlurban.sim.fast_lanes import LaneTable, LaneView
+from drlurban.sim.fast_vehicles import clip
+from drlurban.sim.scene import STOCK, Simulation, build_network
 
 
 @pytest.fixture(scope="module")
@@ -168,7 +168,7 @@ def test_importing_drlurban_leaves_highway_env_untouched():
             return state
 
         before = snapshot()
-        import drlurban, drlurban.env, drlurban.fastsim
+        import drlurban, drlurban.task.env, drlurban.sim.fast
         env = gymnasium.make("drlurban/Roundabout-v0")
         env.reset(seed=0)
         env.step(env.action_space.sample())
@@ -188,7 +188,7 @@ def test_importing_drlurban_leaves_highway_env_untouched():
 
 
 def test_pairs_left_out_are_those_highway_env_ignores():
-    from drlurban.fastsim.collisions import clearly_apart, close_pairs
+    from drlurban.sim.fast_collisions import clearly_apart, close_pairs
 
     road = simcheck.make_scene(FAST, seed=8, vehicles=0).road
     rng = np.random.default_rng(8)

@@ -13,7 +13,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import drlurban  # noqa: F401  (registers the env)
-from drlurban.frontview import FrontView
+from drlurban.perception.frontview import FrontView
 from scenes import ahead, place
 
 NORTH = -np.pi / 2

@@ -7,7 +7,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from drlurban import plots  # noqa: E402
+from drlurban.experiments import plots  # noqa: E402
 
 
 def curve(folder, returns, stds):

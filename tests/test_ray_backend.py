@@ -9,9 +9,10 @@ import tempfile
 import pytest
 from sweeps import KillAtFirstCheckpoint, assert_same_results, tiny_job
 
-from drlurban.ray_backend import RayRunner
-from drlurban.reproduce import LocalRunner, RunFailed
-from drlurban.results_table import load_runs, success_table
+from drlurban.experiments.ray_backend import RayRunner
+from drlurban.experiments.jobs import RunFailed
+from drlurban.experiments.local_runner import LocalRunner
+from drlurban.experiments.results_table import load_runs, success_table
 
 ray = pytest.importorskip("ray", reason="the Ray backend needs Ray: pip install -e '.[ray]' (CI installs it)")
 

@@ -15,9 +15,11 @@ import pytest
 from sweeps import KillAtFirstCheckpoint, assert_same_results, tiny_job
 
 from drlurban.__main__ import main
-from drlurban.reproduce import LocalRunner, RunFailed, SettingsChanged, make_runner, plan, run_job
-from drlurban.run_log import log_path
-from drlurban.results_table import (bootstrap_mean, curve_folders, failure_table, format_failures, format_table, load_runs,
+from drlurban.experiments.jobs import RunFailed, SettingsChanged, run_job
+from drlurban.experiments.local_runner import LocalRunner
+from drlurban.experiments.reproduce import make_runner, plan
+from drlurban.experiments.run_log import log_path
+from drlurban.experiments.results_table import (bootstrap_mean, curve_folders, failure_table, format_failures, format_table, load_runs,
                                     success_table, wilson)
 
 
@@ -167,7 +169,7 @@ def test_a_killed_local_run_is_reported_and_resumed_and_a_failing_one_tried_once
 
 def test_a_terminated_sweep_stops_its_runs_and_publishes_nothing(tmp_path):
     job = tiny_job(steps=100_000)  # far longer than the test waits
-    script = ("import sys; from pathlib import Path; from drlurban.reproduce import LocalRunner; "
+    script = ("import sys; from pathlib import Path; from drlurban.experiments.local_runner import LocalRunner; "
               "from sweeps import tiny_job; LocalRunner(1).run([tiny_job(steps=100_000)], Path(sys.argv[1]), Path(sys.argv[2]))")
     root = Path(__file__).resolve().parent.parent
     sweep = subprocess.Popen([sys.executable, "-c", script, str(tmp_path / "results"), str(tmp_path / "work")], cwd=root,

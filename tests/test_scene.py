@@ -4,9 +4,9 @@ import gymnasium as gym
 import highway_env  # noqa: F401
 import numpy as np
 
-from drlurban.roadmap import RoadMap
-from drlurban.route import CHECKPOINTS, Route
-from drlurban.scene import build_network
+from drlurban.sim.roadmap import RoadMap
+from drlurban.task.route import CHECKPOINTS, Route
+from drlurban.sim.scene import build_network
 
 
 def lanes(network):

@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 
 from drlurban.agents.loop import EVAL_STREAM, episode_seed, evaluate
-from drlurban.demo import run_episode
-from drlurban.route import CHECKPOINTS
+from drlurban.experiments.demo import run_episode
+from drlurban.task.route import CHECKPOINTS
 
 RESULTS = Path(__file__).resolve().parent.parent / "data" / "results"
 RUNS = sorted(p.parent for p in RESULTS.glob("*/summary.json"))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from drlurban.vae import VAE, Encoder, load_weights, loss_terms, object_mask, save_weights
-from drlurban.vae_metrics import layer_iou, layer_masks
+from drlurban.vae.model import VAE, Encoder, load_weights, loss_terms, object_mask, save_weights
+from drlurban.vae.metrics import layer_iou, layer_masks
 
 torch.set_num_threads(1)
 
@@ -120,7 +120,7 @@ def test_latent_observation_is_the_frozen_encoding_of_the_bird_view(tmp_path):
 
 
 def test_shipped_weights_load():
-    from drlurban.vae import DEFAULT_WEIGHTS
+    from drlurban.vae.model import DEFAULT_WEIGHTS
 
     vae = load_weights(DEFAULT_WEIGHTS)
     assert vae.latent_size == 64

@@ -8,7 +8,7 @@
 The env is `gymnasium.make("drlurban/Roundabout-v0", scenario=..., action_type=...,
 observation=...)`; DDQN gets discrete actions, the others continuous ones. The paper's agents
 observe the 64-d latent state by default, the DDPG baseline the front-view image. `--env`
-overrides a setting of the task (drlurban.env.default_config; a dotted key reaches into a
+overrides a setting of the task (drlurban.task.env.default_config; a dotted key reaches into a
 nested one, e.g. `--env reward.speed_limit=None`); the run's config.json records it and
 `evaluate` uses it.
 """
@@ -20,16 +20,7 @@ import ast
 import json
 from pathlib import Path
 
-ENV_ID = "drlurban/Roundabout-v0"
-ALGO_NAMES = ("ddqn", "td3", "sac", "ddpg")
-
-
-def env_kwargs_for(algo: str, scenario: str, observation: str | None) -> dict:
-    return {
-        "scenario": scenario,
-        "action_type": "discrete" if algo == "ddqn" else "continuous",
-        "observation": observation or ("front" if algo == "ddpg" else "latent"),
-    }
+from drlurban.task.vocabulary import ALGORITHMS, ENV_ID, SCENARIOS, env_kwargs_for
 
 
 def parse_overrides(pairs: list[str]) -> dict:
@@ -64,8 +55,8 @@ def parse_env_overrides(pairs: list[str]) -> dict:
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("train", help="train an agent on the roundabout task",
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--algo", choices=ALGO_NAMES, required=True)
-    p.add_argument("--scenario", choices=("empty", "dense"), default="dense")
+    p.add_argument("--algo", choices=ALGORITHMS, required=True)
+    p.add_argument("--scenario", choices=SCENARIOS, default="dense")
     p.add_argument("--observation", choices=("latent", "kinematic", "front"), default=None,
                    help="default: latent (front for ddpg)")
     p.add_argument("--steps", type=int, default=100_000, help="env steps in total")
@@ -117,7 +108,7 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("evaluate", help="evaluate a trained agent",
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("agent", help="a run directory or a model.pt")
-    p.add_argument("--scenario", choices=("empty", "dense"), default=None, help="default: the run's")
+    p.add_argument("--scenario", choices=SCENARIOS, default=None, help="default: the run's")
     p.add_argument("--observation", choices=("latent", "kinematic", "front"), default=None, help="default: the run's")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--seed", type=int, default=0)

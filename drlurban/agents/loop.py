@@ -77,14 +77,13 @@ def episode_seed(seed: int, stream: int, index: int) -> int:
 
 def env_factory(env: EnvSpec, env_kwargs: dict | None = None) -> Callable[[], gym.Env]:
     """A function making the env: `env` is a gymnasium id (made with `env_kwargs`) or already
-    such a function. Ids under "drlurban/" are registered by importing drlurban."""
+    such a function. (The task's id is registered by drlurban/__init__.py, which has run
+    before any module of the package.)"""
     if callable(env):
         return env
     kwargs = dict(env_kwargs or {})
 
     def make() -> gym.Env:
-        if env.startswith("drlurban/"):
-            import drlurban  # noqa: F401  (registers the task env)
         return gym.make(env, **kwargs)
 
     return make

@@ -1,0 +1,243 @@
+"""The ablations: `python -m drlurban ablate` and `python -m drlurban ablation-table`.
+
+Each comparison changes one thing against its baseline, with the same algorithm, budget,
+seeds and evaluation seeds (training seed s, evaluation env seeds from 10000 + s, as in
+the reproduction); every variant is a job of the reproduction's runner, published under
+`data/ablations/<algo>-dense-<variant>-s<seed>/` with the same files.
+
+Comparisons (SAC unless said):
+- `off_route_shape`: r_o discrete (the paper's) against linear and quadratic in the distance;
+- `speed_fold`: r_v folded above the 5 m/s limit (the paper's) against r_v = speed;
+- `steering_penalty`: r_alpha = -0.5 alpha^2 (the paper's) against none;
+- `frame_skip`: k = 4 (the paper's) against 1 and 10. The episode keeps its 50 s (500
+  decisions at k = 4, 2000 at k = 1, 200 at k = 10); the budget is counted in decisions,
+  i.e. gradient updates, as in all comparisons;
+- `ddqn_exploration`: DDQN's Q-weighted random draw (the paper's) against uniform epsilon-greedy;
+- `ddqn_stability`: DDQN regressing Q with the Huber loss and the gradient's norm clipped to
+  10 (DQN's error clipping, Mnih et al. 2015; our default, the paper writes no loss) against
+  the plain squared TD error. The squared error's Q values diverged after about 50k
+  decisions in our first reproduction, so this one needs a longer budget than the default
+  (`--steps 100000`);
+- `ddqn_discount`: DDQN discounting with gamma = 0.95 (our default, the paper gives none)
+  against 0.99; the difference showed from about 100k decisions on (drlurban/agents/ddqn.py),
+  so this one too needs a longer budget (`--steps 200000`);
+- `td3_exploration`: TD3's noise schedule (paper eq. 17) against constant Gaussian noise;
+- `velocity`: the bird-view with the history only (the paper's) against boxes stretched by
+  each vehicle's speed (`velocity_horizon` = 1 s, see drlurban.perception.birdview), with its own VAE
+  trained the same way as the shipped one (data/vae-velocity/README.md).
+
+The summary (`ablation-table`) gives, per variant, the mean share of evaluation episodes
+reaching each checkpoint with a bootstrap 95 % interval over seeds, the termination causes
+(`ended_<cause>`, episodes) and the kinds of collision (`rear_end`, `side`, `hit_from_behind`); it is written to data/ablations/summary.csv and
+summary.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from drlurban.experiments.jobs import Job, SettingsChanged
+from drlurban.experiments.reproduce import add_backend_arguments, make_runner
+from drlurban.task.vocabulary import CHECKPOINTS, COLLISION_KINDS, TERMINATIONS
+
+DEFAULT_STEPS = 20_000
+DEFAULT_SEEDS = 3
+RESULTS = Path("data/ablations")
+VELOCITY_VAE = "data/vae-velocity/vae.pt"  # relative to the project's root (see drlurban.vae.model.resolve_weights)
+
+
+@dataclass(frozen=True)
+class Variant:
+    algo: str
+    name: str  # "base": the paper's settings
+    env_config: dict | None = None
+    agent_config: dict | None = None
+    needs: str | None = None  # a file the variant needs (relative to the project's root)
+
+
+def _latent(birdview: dict, vae: str) -> dict:
+    return {"observation_config": {"vae": vae, "birdview": birdview}}
+
+
+SAC_BASE = Variant("sac", "base")
+VARIANTS = {v.algo + "-" + v.name: v for v in [
+    SAC_BASE,
+    Variant("sac", "ro_linear", {"reward": {"off_route_shape": "linear"}}),
+    Variant("sac", "ro_quadratic", {"reward": {"off_route_shape": "quadratic"}}),
+    Variant("sac", "no_speed_fold", {"reward": {"speed_limit": None}}),
+    Variant("sac", "no_steering_penalty", {"reward": {"steering_weight": 0.0}}),
+    Variant("sac", "k1", {"frame_skip": 1, "max_steps": 2000}),
+    Variant("sac", "k10", {"frame_skip": 10, "max_steps": 200}),
+    Variant("sac", "velocity", _latent({"velocity_horizon": 1.0}, VELOCITY_VAE), needs=VELOCITY_VAE),
+    Variant("ddqn", "base"),
+    Variant("ddqn", "uniform", agent_config={"exploration": "uniform"}),
+    Variant("ddqn", "mse", agent_config={"loss": "mse", "max_grad_norm": None}),
+    Variant("ddqn", "gamma099", agent_config={"gamma": 0.99}),
+    Variant("td3", "base"),
+    Variant("td3", "gaussian", agent_config={"exploration": "gaussian"}),
+]}
+
+#: name -> (the question, the variants compared, the first being the paper's setting)
+COMPARISONS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "off_route_shape": ("r_o: discrete (paper) vs linear vs quadratic", ("sac-base", "sac-ro_linear", "sac-ro_quadratic")),
+    "speed_fold": ("r_v folded above 5 m/s (paper) vs r_v = speed", ("sac-base", "sac-no_speed_fold")),
+    "steering_penalty": ("r_alpha = -0.5 alpha^2 (paper) vs none", ("sac-base", "sac-no_steering_penalty")),
+    "frame_skip": ("frame skip k = 4 (paper) vs 1 vs 10", ("sac-base", "sac-k1", "sac-k10")),
+    "ddqn_exploration": ("DDQN: Q-weighted draw (paper) vs uniform epsilon-greedy", ("ddqn-base", "ddqn-uniform")),
+    "ddqn_stability": ("DDQN: Huber loss + gradient clip 10 (DQN's, ours) vs squared TD error", ("ddqn-base", "ddqn-mse")),
+    "ddqn_discount": ("DDQN: gamma 0.95 (ours; the paper gives none) vs 0.99", ("ddqn-base", "ddqn-gamma099")),
+    "td3_exploration": ("TD3: noise schedule eq. 17 (paper) vs constant Gaussian", ("td3-base", "td3-gaussian")),
+    "velocity": ("bird-view: history only (paper) vs speed-stretched boxes", ("sac-base", "sac-velocity")),
+}
+
+
+def plan(steps: int = DEFAULT_STEPS, seeds: int = DEFAULT_SEEDS, only: str | None = None) -> list[Job]:
+    """The jobs of the comparisons named in `only` (comma-separated comparisons, variants
+    like "sac-k1" or job names; default all), each variant once, in the order above."""
+    names: list[str] = []
+    for _, variants in COMPARISONS.values():
+        names += [v for v in variants if v not in names]
+    jobs = [_job(VARIANTS[v], seed, steps) for v in names for seed in range(seeds)]
+    if only:
+        wanted = {w.strip() for w in only.split(",") if w.strip()}
+        unknown = wanted - set(COMPARISONS) - set(VARIANTS) - {j.name for j in jobs}
+        if unknown:
+            raise ValueError(f"unknown ablation(s) {sorted(unknown)}; accepted: comparisons {sorted(COMPARISONS)}, "
+                             f"variants {sorted(VARIANTS)} or job names like {jobs[0].name!r}")
+        chosen = {v for c in wanted & set(COMPARISONS) for v in COMPARISONS[c][1]} | (wanted & set(VARIANTS))
+        jobs = [j for j in jobs if f"{j.algo}-{j.variant}" in chosen or j.name in wanted]
+    return jobs
+
+
+def _job(variant: Variant, seed: int, steps: int) -> Job:
+    return Job(variant.algo, "dense", seed, steps, variant=variant.name,
+               env_config=variant.env_config or {}, overrides=variant.agent_config or {})
+
+
+def missing_inputs(jobs: list[Job]) -> list[str]:
+    """Files some job needs that are not there (e.g. the velocity variant's VAE)."""
+    from drlurban.vae.model import resolve_weights
+
+    needed = {VARIANTS[f"{j.algo}-{j.variant}"].needs for j in jobs} - {None}
+    return sorted(n for n in needed if not resolve_weights(n).is_file())
+
+
+# -- the summary ------------------------------------------------------------------------
+def summary_table(results: Path = RESULTS) -> pd.DataFrame:
+    """One row per comparison and variant that has finished seeds, for the comparisons with
+    at least two such variants (see the module's docstring)."""
+    from drlurban.experiments.results_table import checkpoint_share, load_runs
+
+    by_variant: dict[str, list[dict]] = {}
+    for run in load_runs(results):
+        job = run["summary"]["job"]
+        by_variant.setdefault(f"{job['algo']}-{job.get('variant') or 'base'}", []).append(run)
+    rows = []
+    for comparison, (question, variants) in COMPARISONS.items():
+        if sum(1 for v in variants if by_variant.get(v)) < 2:
+            continue  # nothing to compare yet
+        for v in variants:
+            runs = sorted(by_variant.get(v, []), key=lambda r: r["summary"]["job"]["seed"])
+            if not runs:
+                continue
+            row = {"comparison": comparison, "variant": v, "paper_setting": v == variants[0],
+                   "seeds": len(runs), "steps": sorted({r["summary"]["job"]["steps"] for r in runs}),
+                   "episodes": int(sum(len(r["checkpoints"]) for r in runs))}
+            for k, name in enumerate(CHECKPOINTS, start=1):
+                share, lo, hi = checkpoint_share([r["checkpoints"] for r in runs], k)
+                row.update({name: share, f"{name}_low": lo, f"{name}_high": hi})
+            row["return_mean"] = float(np.mean([r["summary"]["return_mean"] for r in runs]))
+            causes: dict[str, int] = {}
+            kinds: dict[str, int] = {}
+            for r in runs:
+                for cause, n in r["summary"]["terminations"].items():
+                    causes[cause] = causes.get(cause, 0) + n
+                for kind, n in r["summary"].get("collision_kinds", {}).items():
+                    kinds[kind] = kinds.get(kind, 0) + n
+            for cause in TERMINATIONS:
+                row[f"ended_{cause}"] = causes.get(cause, 0)
+            for kind in COLLISION_KINDS:
+                row[kind] = kinds.get(kind, 0)
+            row["rear_end_per_episode"] = row["rear_end"] / row["episodes"]
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def format_summary(table: pd.DataFrame) -> str:
+    """Markdown, one line per variant: each checkpoint "mean [95 % interval]", the
+    termination causes and the rear-end collisions."""
+    if table.empty:
+        return "(no finished ablation runs)"
+    out = []
+    for comparison, group in table.groupby("comparison", sort=False):
+        out += [f"### {comparison}: {COMPARISONS[comparison][0]}", "",
+                "| variant | seeds | decisions | " + " | ".join(CHECKPOINTS) + " | return | collisions (rear-end) | off road | off route | time limit |",
+                "|---" * (8 + len(CHECKPOINTS)) + "|"]
+        for _, r in group.iterrows():
+            cells = [f"{r[n]:.0%} [{r[n + '_low']:.0%}, {r[n + '_high']:.0%}]" for n in CHECKPOINTS]
+            label = r["variant"] + (" (paper)" if r["paper_setting"] else "")
+            steps = ", ".join(f"{s:,}" for s in r["steps"])
+            out.append(f"| {label} | {r['seeds']} | {steps} | " + " | ".join(cells)
+                       + f" | {r['return_mean']:.0f} | {r['ended_collision']} ({r['rear_end']}) | {r['ended_off_road']} | {r['ended_off_route']}"
+                       f" | {r['ended_time_limit']} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def write_summary(results: Path = RESULTS) -> pd.DataFrame:
+    table = summary_table(results)
+    if not table.empty:
+        flat = table.assign(steps=table["steps"].map(lambda s: ";".join(map(str, s))))
+        flat.to_csv(Path(results) / "summary.csv", index=False, float_format="%.4f")
+        header = ("# Ablations: summary\n\nWritten by `python -m drlurban ablation-table` from the runs in this folder "
+                  "(commands and budgets: README.md). Shares of 50 evaluation episodes a seed reaching each "
+                  "checkpoint: mean over seeds [bootstrap 95 % interval over seeds].\n\n")
+        (Path(results) / "summary.md").write_text(header + format_summary(table) + "\n")
+    return table
+
+
+# -- command line -----------------------------------------------------------------------
+def add_parsers(commands) -> None:
+    p = commands.add_parser("ablate", help="train and evaluate the ablations, then print their summary")
+    p.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"decisions per run (default {DEFAULT_STEPS:,})")
+    p.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, help=f"seeds per variant (default {DEFAULT_SEEDS})")
+    p.add_argument("--only", default=None, help="comma-separated comparisons, variants (e.g. sac-k1) or job names")
+    add_backend_arguments(p)
+    p.add_argument("--results", type=Path, default=RESULTS, help=f"default {RESULTS}")
+    p.add_argument("--work", type=Path, default=Path("runs/ablations"), help="runs in progress (default runs/ablations)")
+    p.set_defaults(func=_ablate)
+
+    p = commands.add_parser("ablation-table", help="summarise finished ablation runs (writes summary.csv/.md)")
+    p.add_argument("--results", type=Path, default=RESULTS)
+    p.set_defaults(func=_table)
+
+
+def _ablate(args) -> int:
+    for flag, value in (("--steps", args.steps), ("--seeds", args.seeds), ("--workers", args.workers)):
+        if value < 1:
+            raise SystemExit(f"{flag} must be a positive integer, got {value}")
+    runner = make_runner(args.backend, args.workers, args.address)
+    try:
+        jobs = plan(args.steps, args.seeds, args.only)
+    except ValueError as error:
+        raise SystemExit(str(error)) from error
+    missing = missing_inputs(jobs)
+    if missing:
+        raise SystemExit(f"missing {missing}: the velocity variant needs its own VAE; make it with the commands "
+                         "in data/vae-velocity/README.md, or leave the variant out (--only)")
+    try:
+        outcomes = runner.run(jobs, args.results, args.work)
+    except SettingsChanged as error:
+        raise SystemExit(str(error)) from error
+    print(format_summary(write_summary(args.results)))
+    return 1 if any(isinstance(o, Exception) for o in outcomes.values()) else 0
+
+
+def _table(args) -> int:
+    print(format_summary(write_summary(args.results)))
+    return 0
+

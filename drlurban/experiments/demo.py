@@ -1,0 +1,108 @@
+"""`python -m drlurban demo`: one episode on the roundabout, printed and saved as a GIF.
+
+The driver is the shipped SAC agent (data/results/sac-dense-s0, trained by
+`python -m drlurban reproduce`) when it is there, else the scripted route follower
+(drlurban.task.controller); `--driver` chooses.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from drlurban.task.controller import RouteFollower
+from drlurban.task.route import CHECKPOINTS
+
+SHIPPED_AGENT = Path(__file__).resolve().parents[2] / "data" / "results" / "sac-dense-s0"
+
+
+def add_parser(commands) -> None:
+    p = commands.add_parser("demo", help="drive one episode and save it as a GIF")
+    p.add_argument("--scenario", default="dense", choices=["empty", "dense"])
+    p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
+    p.add_argument("--fps", type=int, default=10)
+    p.add_argument("--driver", default="auto",
+                   help="'follower', 'agent' (the shipped SAC agent), a run folder or model.pt; "
+                        "default auto: the shipped agent if present")
+    p.set_defaults(func=run)
+
+
+def resolve_driver(driver: str) -> Path | None:
+    """None for the route follower, else the agent's run folder or model file."""
+    if driver == "follower" or (driver == "auto" and not (SHIPPED_AGENT / "model.pt").is_file()):
+        return None
+    path = SHIPPED_AGENT if driver in ("auto", "agent") else Path(driver)
+    if not path.exists():
+        raise SystemExit(f"no agent at {path}; accepted --driver values: follower, agent, a run folder or a model.pt")
+    return path
+
+
+def run_episode(scenario: str = "dense", seed: int = 0, agent_path: Path | None = None, max_decisions: int | None = None):
+    """Frames (RGB arrays), the last info and the return of one episode (or of its first
+    `max_decisions` decisions). An agent drives on one torch thread, as in the evaluation
+    that the results table counts (see drlurban.agents.loop on threads), so that an episode
+    seed drives here the episode it drove there."""
+    if agent_path is None:
+        return _run_episode(scenario, seed, None, max_decisions)
+    from drlurban.agents.loop import torch_threads
+
+    with torch_threads(1):
+        return _run_episode(scenario, seed, agent_path, max_decisions)
+
+
+def _run_episode(scenario, seed, agent_path, max_decisions):
+    kwargs = {"scenario": scenario, "render_mode": "rgb_array"}
+    if agent_path is not None:
+        from drlurban.agents.loop import load
+
+        agent = load(agent_path)
+        folder = agent_path if agent_path.is_dir() else agent_path.parent
+        settings = json.loads((folder / "config.json").read_text())["env_kwargs"]
+        kwargs.update({k: v for k, v in settings.items() if k != "scenario"})
+        env = gym.make("drlurban/Roundabout-v0", **kwargs)
+        obs, _ = env.reset(seed=seed)
+        policy = lambda: agent.act(obs, deterministic=True)  # noqa: E731
+    else:
+        env = gym.make("drlurban/Roundabout-v0", **kwargs)
+        env.reset(seed=seed)
+        controller = RouteFollower(seed=seed)
+        policy = lambda: controller.act(env)  # noqa: E731
+    frames = [env.render()]
+    total = 0.0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy())
+        total += reward
+        frames.append(env.render())
+        if terminated or truncated or (max_decisions is not None and len(frames) > max_decisions):
+            break
+    env.close()
+    return frames, info, total
+
+
+def save_gif(frames: list[np.ndarray], path: Path, fps: int) -> None:
+    from PIL import Image
+
+    images = [Image.fromarray(frame) for frame in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+
+
+def run(args) -> int:
+    agent_path = resolve_driver(args.driver)
+    driver = "route follower" if agent_path is None else f"agent {agent_path}"
+    frames, info, total = run_episode(args.scenario, args.seed, agent_path)
+    print(f"{driver}, scenario {args.scenario}, seed {args.seed}: {len(frames) - 1} decisions, return {total:.1f}")
+    print(f"ended by: {info['termination']}")
+    for name in CHECKPOINTS:
+        step = info["checkpoint_steps"].get(name)
+        print(f"  {name:13s} {'reached at decision ' + str(step) if step else 'not reached'}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f"{args.scenario}-seed{args.seed}.gif"
+    if path.exists():
+        print(f"replacing the earlier demo output {path}")
+    save_gif(frames, path, args.fps)
+    print(f"saved {path}")
+    return 0

@@ -1,0 +1,255 @@
+"""A job of a sweep (algorithm x scenario x seed, with its settings), and what is done with it:
+train it in a run folder (resuming from its checkpoint), score it, and publish its result
+files. The runners (`local_runner`, `ray_backend`) execute jobs; `reproduce` and `ablations`
+plan them.
+
+A job's files are written into a staging folder and moved into place when complete, its
+summary last, so a half-written job is never read as finished, and finished jobs are
+skipped when the sweep is started again. A published run or a checkpoint made with other
+settings than its job's (an agent's default changed since) is neither skipped nor trained
+on: `check_settings` names the folders and settings, and moves or deletes nothing.
+
+Results of a job `<algo>-<scenario>-s<seed>` under the results folder:
+`progress.csv` (the learning curve), `episodes.csv` (one row per evaluation episode),
+`summary.json` (return, success at each checkpoint, termination causes, wall-clock, steps,
+the command), `model.pt` (the agent's weights) and `config.json` (the training settings).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from drlurban.experiments.run_log import RunLog, attempt_line, log_path
+from drlurban.experiments.run_log import ProgressLines
+from drlurban.task.vocabulary import ENV_ID, OBSERVATION_OF, TEST_SEED_OFFSET, env_kwargs_for
+
+EVALUATION_EPISODES = 50
+
+
+@dataclass(frozen=True)
+class Job:
+    algo: str
+    scenario: str
+    seed: int
+    steps: int
+    observation: str = ""
+    eval_every: int = 5000
+    eval_steps: int = 1000
+    episodes: int = EVALUATION_EPISODES
+    overrides: dict = field(default_factory=dict, hash=False, compare=False)  # the agent's config
+    variant: str = ""  # names a changed setting (ablations); part of the job's name
+    env_config: dict = field(default_factory=dict, hash=False, compare=False)  # the task's config
+
+    @property
+    def name(self) -> str:
+        middle = f"-{self.variant}" if self.variant else ""
+        return f"{self.algo}-{self.scenario}{middle}-s{self.seed}"
+
+    @property
+    def obs(self) -> str:
+        return self.observation or OBSERVATION_OF[self.algo]
+
+    def env_kwargs(self) -> dict:
+        """The keywords of the job's task env (gymnasium.make), as `train` makes them."""
+        kwargs = env_kwargs_for(self.algo, self.scenario, self.obs)
+        if self.env_config:
+            kwargs["config"] = self.env_config
+        return kwargs
+
+    def settings(self) -> dict:
+        """What the job's run is trained with, as its config.json records it: the agent's
+        whole config (defaults and overrides) and the env's keywords."""
+        from drlurban.agents import make_config
+
+        return json.loads(json.dumps({"config": asdict(make_config(self.algo, self.overrides or None)),
+                                      "env_kwargs": self.env_kwargs()}))
+
+
+class SettingsChanged(ValueError):
+    """A published run or a checkpoint of a job was made with other settings than the job's
+    (an agent's default changed since, say): it is neither skipped nor trained on."""
+
+
+def settings_changes(job: Job, run_folder: Path) -> list[str]:
+    """How the settings recorded in `run_folder/config.json` differ from the job's, one line
+    a setting ("config.gamma: 0.99 in the run, 0.95 now"); empty where they agree or where
+    the folder holds no config.json."""
+    path = Path(run_folder) / "config.json"
+    if not path.is_file():
+        return []
+    recorded, wanted = json.loads(path.read_text()), job.settings()
+    changes = []
+    for part in ("config", "env_kwargs"):
+        have, want = recorded.get(part, {}), wanted[part]
+        for key in sorted(set(have) | set(want)):
+            if have.get(key, "(unset)") != want.get(key, "(unset)"):
+                changes.append(f"{part}.{key}: {have.get(key, '(unset)')!r} in the run, {want.get(key, '(unset)')!r} now")
+    return changes
+
+
+def check_settings(jobs: list[Job], results: Path, work: Path) -> None:
+    """Raises SettingsChanged, naming each folder and setting, if a job's published run or
+    its run folder (checkpoints) was made with other settings than the job's. Nothing is
+    moved or deleted: the message says what to do."""
+    problems = []
+    for job in jobs:
+        for folder in (Path(results) / job.name, Path(work) / job.name):
+            changes = settings_changes(job, folder)
+            if changes:
+                problems.append(f"{folder}: " + "; ".join(changes))
+    if problems:
+        raise SettingsChanged(
+            "these runs were made with other settings than their jobs have now, so they can be neither "
+            "skipped as finished nor trained on; move them away (or choose other --results / --work "
+            "folders) to train the jobs anew:\n  " + "\n  ".join(problems))
+
+
+ATTEMPTS = 2  # a run that fails, or whose worker dies, is tried once more
+SUMMARY_STAGED = "summary.json.partial"  # a staged summary.json's name until the job is in place
+
+
+def published(job: Job, results: Path) -> dict | None:
+    """The summary of `job` if it is published under `results` with the same budget."""
+    path = Path(results) / job.name / "summary.json"
+    if path.is_file():
+        summary = json.loads(path.read_text())
+        if summary["job"]["steps"] == job.steps:
+            return summary
+    return None
+
+
+def run_job(job: Job, results: Path, work: Path, threads: int = 1, progress: bool = False, report=None) -> dict:
+    """Train, evaluate and publish one job; returns its summary.
+
+    A job already published with the same budget is skipped; one published with another
+    budget is trained on (from its checkpoint, if the run folder is still there) and
+    replaced once the new results are complete.
+    """
+    check_settings([job], results, work)
+    summary = published(job, results)
+    if summary is not None:
+        return summary
+    return publish(job.name, train_and_evaluate(job, work, threads=threads, progress=progress, report=report), results)
+
+
+def train_and_evaluate(job: Job, work: Path, *, command: str | None = None, attempt: int = 1, threads: int = 1,
+                       progress: bool = False, report=None) -> dict[str, bytes]:
+    """Trains `job` in `work/<name>` (resuming from its checkpoint), evaluates it and returns
+    its result files, name -> contents, for `publish`. Each step is a line of the run's log
+    `work/<name>.log` (the full error too, if it fails), also passed to `report`.
+    `command`: the one recorded in the summary (default: this process's)."""
+    import torch
+
+    from drlurban.agents.loop import evaluate, train
+
+    run_dir = Path(work) / job.name
+    log = RunLog(log_path(job, work), report)
+    log.write(attempt_line(attempt, ATTEMPTS))
+    try:
+        torch.set_num_threads(threads)
+        env_kwargs = job.env_kwargs()
+        start = time.time()
+        trained = _trained_steps(run_dir)
+        if trained < job.steps:  # a run trained to its budget (stopped while evaluating) is only evaluated
+            if trained:
+                log.write(f"resuming from the checkpoint at step {trained}")
+            with ProgressLines(run_dir / "progress.csv", job.steps, log):
+                train(job.algo, ENV_ID, steps=job.steps, seed=job.seed, run_dir=run_dir,
+                      env_kwargs=env_kwargs, config=job.overrides or None, eval_every=job.eval_every,
+                      eval_steps=job.eval_steps, resume=trained > 0, overwrite=trained == 0, progress=progress)
+        train_seconds = time.time() - start
+        log.write(f"evaluating {job.episodes} episodes")
+        evaluation_seed = TEST_SEED_OFFSET + job.seed
+        with tempfile.TemporaryDirectory() as tmp:
+            outcome = evaluate(run_dir, episodes=job.episodes, seed=evaluation_seed, csv_path=Path(tmp) / "episodes.csv")
+            files = {"episodes.csv": (Path(tmp) / "episodes.csv").read_bytes()}
+        for name in ("progress.csv", "model.pt", "config.json"):
+            files[name] = (run_dir / name).read_bytes()
+        summary = {k: v for k, v in outcome.items() if k != "per_episode"}
+        summary.update({
+            "job": asdict(job),
+            "evaluation_seed": evaluation_seed,
+            "train_seconds_this_session": round(train_seconds, 1),
+            "command": command if command is not None else command_line(),
+        })
+        files["summary.json"] = (json.dumps(summary, indent=2) + "\n").encode()
+        log.write(f"done: return {summary['return_mean']:.2f}, goal reached in {_share(summary, 'goal')}")
+        return files
+    except Exception as error:
+        log.write(f"failed: {error!r}", traceback.format_exc())
+        raise
+
+
+def publish(name: str, files: dict[str, bytes], results: Path) -> dict:
+    """Writes a job's result files to `results/<name>` and returns its summary.
+
+    A job counts as finished when its folder holds `summary.json` (the table and the
+    skipping of finished jobs go by it). The files are written into a staging folder that
+    replaces the published one in one rename; summary.json is renamed in last, so an
+    interrupted publication is never read as finished.
+    """
+    results = Path(results)
+    final, staging = results / name, results / f".{name}.partial"
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir(parents=True)
+    for filename, data in files.items():
+        (staging / (SUMMARY_STAGED if filename == "summary.json" else filename)).write_bytes(data)
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(staging, final)
+    os.replace(final / SUMMARY_STAGED, final / "summary.json")
+    return json.loads(files["summary.json"])
+
+
+def _trained_steps(run_dir: Path) -> int:
+    """The step of a run folder's checkpoint (0 without one)."""
+    if not (run_dir / "checkpoint.pt").is_file():
+        return 0
+    import torch
+
+    return int(torch.load(run_dir / "checkpoint.pt", weights_only=False)["step"])
+
+
+def _share(summary: dict, checkpoint: str) -> str:
+    reach = summary.get("reach") or {}
+    return f"{reach[checkpoint]:.0%}" if checkpoint in reach else "n/a"
+
+
+def command_line() -> str | None:
+    return "python -m drlurban " + " ".join(sys.argv[1:]) if sys.argv else None
+
+
+class RunFailed(Exception):
+    """A run that failed or whose worker died: its name, the attempt, why, and its log."""
+
+    def __init__(self, name: str, attempt: int, reason: str, log: str, tail: list[str]):
+        super().__init__(name, attempt, reason, log, tail)
+        self.name, self.attempt, self.reason, self.log, self.tail = name, attempt, reason, log, tail
+
+    def __str__(self) -> str:
+        then = "trying it once more" if self.attempt < ATTEMPTS else "giving up"
+        lines = [f"FAILED {self.name} (attempt {self.attempt} of {ATTEMPTS}; {then}): {self.reason}",
+                 f"  log {self.log}" + (", last lines:" if self.tail else " (empty)")]
+        return "\n".join(lines + ["    " + line for line in self.tail])
+
+
+def split_published(jobs: list[Job], results: Path) -> tuple[dict[str, dict], list[Job]]:
+    """The summaries of the jobs already published (each announced) and the jobs to run."""
+    done, todo = {}, []
+    for job in jobs:
+        summary = published(job, results)
+        if summary is None:
+            todo.append(job)
+        else:
+            done[job.name] = summary
+            print(f"{job.name}: already finished in {Path(results) / job.name}", flush=True)
+    return done, todo

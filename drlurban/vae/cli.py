@@ -1,0 +1,81 @@
+"""`python -m drlurban collect-birdview` and `python -m drlurban train-vae`."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+
+
+def add_parsers(commands) -> None:
+    p = commands.add_parser("collect-birdview", help="drive a noisy scripted car and save bird-views for the VAE")
+    p.add_argument("--n", type=int, default=50_000, help="number of images (default 50000, the paper's)")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenarios", default="dense,empty", help="comma-separated, used in turn (default dense,empty)")
+    p.add_argument("--noise", type=float, default=0.3, help="std of the driver's action noise (default 0.3)")
+    p.add_argument("--birdview", type=json.loads, default=None, metavar="JSON",
+                   help='bird-view settings as JSON, e.g. \'{"velocity_horizon": 1.0}\' (default: the paper\'s)')
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
+    p.set_defaults(func=_collect)
+
+    p = commands.add_parser("train-vae", help="pretrain the VAE on a bird-view dataset")
+    p.add_argument("--data", type=Path, required=True, help="dataset folder (from collect-birdview)")
+    p.add_argument("--out", type=Path, required=True, help="run folder (log.csv, checkpoint.pt, vae.pt)")
+    p.add_argument("--epochs", type=int, default=100, help="default 100, the paper's")
+    p.add_argument("--batch-size", type=int, default=128)
+    p.add_argument("--lr", type=float, default=1e-4, help="Adam's learning rate (default 1e-4, the paper's)")
+    p.add_argument("--max-images", type=int, default=None, help="use only the first N images")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    p.set_defaults(func=_train)
+
+
+def _command() -> str:
+    return "python -m drlurban " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def _collect(args) -> int:
+    from drlurban.vae.dataset import collect
+
+    if args.n < 1:
+        raise SystemExit(f"--n must be a positive number of images, got {args.n}")
+    try:
+        meta = collect(
+            args.out,
+            n=args.n,
+            seed=args.seed,
+            scenarios=tuple(s.strip() for s in args.scenarios.split(",") if s.strip()),
+            noise=args.noise,
+            birdview=args.birdview,
+            overwrite=args.overwrite,
+            command=_command(),
+        )
+    except (FileExistsError, ValueError) as error:
+        raise SystemExit(str(error)) from error
+    print(json.dumps({k: meta[k] for k in ("images", "episodes", "terminations", "seconds")}))
+    return 0
+
+
+def _train(args) -> int:
+    from drlurban.vae.training import train
+
+    try:
+        meta = train(
+            args.data,
+            args.out,
+            epochs=args.epochs,
+            batch_size=args.batch_size,
+            lr=args.lr,
+            seed=args.seed,
+            device=args.device,
+            max_images=args.max_images,
+            resume=args.resume,
+            command=_command(),
+        )
+    except (FileExistsError, FileNotFoundError, ValueError) as error:
+        raise SystemExit(str(error)) from error
+    print(json.dumps({"final": meta["final"], "held_out_iou": meta["held_out_iou"]}, indent=2))
+    return 0
