@@ -12,7 +12,8 @@
 from drlurban.agents.buffer import ReplayBuffer
 from drlurban.agents.ddpg import DDPG, DDPGConfig
 from drlurban.agents.ddqn import DDQN, DDQNConfig
-from drlurban.agents.loop import ALGOS, CHECKPOINT_NAMES, evaluate, load, make_config, run_episodes, summarize, train
+from drlurban.agents.algorithms import ALGOS, make_config
+from drlurban.agents.loop import CHECKPOINT_NAMES, evaluate, load, run_episodes, summarize, train
 from drlurban.agents.sac import SAC, SACConfig
 from drlurban.agents.td3 import TD3, TD3Config
 

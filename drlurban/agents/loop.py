@@ -56,13 +56,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from drlurban.agents.algorithms import ALGOS, make_config
 from drlurban.agents.buffer import NStepTransitions, ReplayBuffer
-from drlurban.agents.ddpg import DDPG
-from drlurban.agents.ddqn import DDQN
-from drlurban.agents.sac import SAC
-from drlurban.agents.td3 import TD3
-
-ALGOS: dict[str, type] = {"ddqn": DDQN, "td3": TD3, "sac": SAC, "ddpg": DDPG}
 CHECKPOINT_NAMES = ("entrance", "first_exit", "second_exit", "desired_exit", "goal")
 TRAIN_STREAM, EVAL_STREAM = 0, 1
 
@@ -177,34 +172,6 @@ def summarize(episodes: list[dict]) -> dict:
 
 
 # -- agents -----------------------------------------------------------------------------------
-def make_config(algo: str, overrides=None):
-    """The agent's config dataclass: defaults, a config instance, or a dict of overrides."""
-    Config = ALGOS[algo].Config
-    if isinstance(overrides, Config):
-        return overrides
-    cfg = Config()
-    if overrides:
-        fields = {f.name: f for f in dataclasses.fields(Config)}
-        unknown = set(overrides) - set(fields)
-        if unknown:
-            raise ValueError(f"unknown {algo} config fields: {sorted(unknown)}")
-        values = {k: _like(getattr(cfg, k), v) for k, v in overrides.items()}
-        cfg = dataclasses.replace(cfg, **values)
-    return cfg
-
-
-def _like(default, value):
-    """`value` in the type of the field's default: JSON lists back to tuples, a command-line
-    2019 to "2019" for a string field, 1 to 1.0 for a float one."""
-    if isinstance(value, list):
-        return tuple(value)
-    if isinstance(default, str) and not isinstance(value, str):
-        return str(value)
-    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    return value
-
-
 def load(path, device: str = "cpu"):
     """The agent saved at `path` (a model.pt, or a run directory), ready for
     `agent.act(obs, deterministic=True)`."""
