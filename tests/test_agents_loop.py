@@ -12,7 +12,9 @@ import torch
 
 from agent_envs import BrightnessImage, Reach1D
 from drlurban.agents import evaluate, load, train
-from drlurban.agents.loop import CHECKPOINT_NAMES, UnitActions
+from drlurban.agents.envs import UnitActions
+from drlurban.agents.run_folder import RunFolder
+from drlurban.agents.evaluation import CHECKPOINT_NAMES
 
 torch.set_num_threads(1)
 
@@ -66,19 +68,21 @@ def test_resume_equals_uninterrupted_run(name, tmp_path):
     whole = tiny_run(name, tmp_path / "whole", 180)
     # stopped after 110 steps (checkpoints at 50, 100 and 110, mid-episode), then resumed to 180
     part = tiny_run(name, tmp_path / "part", 110, checkpoint_every=50)
-    assert (part / "checkpoint.pt").exists() and (part / "buffer.npz").exists()
+    state, buffer = RunFolder(part).load_checkpoint()
+    assert state["loop"]["step"] == 110 and buffer is not None
     tiny_run(name, part, 180, checkpoint_every=50, resume=True)
     assert curve(part) == curve(whole)
     assert_same_weights(weights(part), weights(whole))
-    ckpt_a = torch.load(whole / "checkpoint.pt", weights_only=False)
-    ckpt_b = torch.load(part / "checkpoint.pt", weights_only=False)
+    ckpt_a, ckpt_b = RunFolder(whole).load_checkpoint()[0], RunFolder(part).load_checkpoint()[0]
     assert ckpt_a["agent"]["optimizers"].keys() == ckpt_b["agent"]["optimizers"].keys()
-    assert (ckpt_a["step"], ckpt_a["episodes"], ckpt_a["agent"]["n_updates"]) == (ckpt_b["step"], ckpt_b["episodes"], ckpt_b["agent"]["n_updates"])
+    for key in ("step", "episodes", "episode_step"):
+        assert ckpt_a["loop"][key] == ckpt_b["loop"][key]
+    assert ckpt_a["agent"]["n_updates"] == ckpt_b["agent"]["n_updates"]
 
 
 def test_resume_without_buffer_still_runs(tmp_path):
     run = tiny_run("sac", tmp_path / "r", 100, save_buffer=False)
-    assert not (run / "buffer.npz").exists()
+    assert RunFolder(run).load_checkpoint()[1] is None
     with pytest.warns(UserWarning, match="empty"):
         tiny_run("sac", run, 160, save_buffer=False, resume=True)
     assert [int(r["step"]) for r in curve(run)] == [60, 120, 160]  # the end-of-run row at 100 is replaced

@@ -8,7 +8,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from drlurban.agents.loop import EVAL_STREAM, episode_seed, evaluate
+from drlurban.agents.evaluation import evaluate
+from drlurban.task.vocabulary import TEST, episode_seed
 from drlurban.experiments.demo import run_episode
 from drlurban.task.route import CHECKPOINTS
 
@@ -33,7 +34,7 @@ def test_a_shipped_run_is_complete_and_its_summary_counts_its_episodes(run):
         assert summary["reach"][name] == pytest.approx((episodes["checkpoint"] >= k).mean())
     assert summary["terminations"] == episodes["termination"].value_counts().to_dict()
     assert summary["evaluation_seed"] == 10_000 + job["seed"]
-    assert list(episodes["seed"][:3]) == [episode_seed(summary["evaluation_seed"], EVAL_STREAM, i) for i in range(3)]
+    assert list(episodes["seed"][:3]) == [episode_seed(summary["evaluation_seed"], TEST, i) for i in range(3)]
     progress = pd.read_csv(run / "progress.csv")
     assert progress["step"].iloc[-1] == job["steps"] and progress["step"].is_monotonic_increasing
 

@@ -1,252 +1,237 @@
-"""One training loop for every agent, the evaluation, run directories, and `load`.
+"""The training loop of every agent, as the pseudocode reads:
 
-`train()` works with any gymnasium env whose observation is a Box (a vector, or an HWC uint8
-image for DDPG) and whose action space suits the agent (Discrete for DDQN, a bounded Box for
-the others; boxes other than [-1, 1]^n are rescaled by `UnitActions`). Each env
-step it acts (uniformly random for the first `learning_starts` steps, then the agent's
-exploration), stores the transition and makes one gradient step on a mini-batch. Every
-`eval_every` steps it evaluates the deterministic policy on a separate env for at least
-`eval_steps` steps (whole episodes) and appends a row to `progress.csv`:
+    for t = 0 .. steps - 1:
+        a = uniformly random while t < learning_starts, else the agent's exploration
+        take a for one decision; store (s, a, r, s', d) in the replay buffer D
+        once t >= learning_starts: one gradient step on a mini-batch from D
+        at an episode's end: reset the env (the next training seed)
+        every eval_every decisions: score the greedy policy, append a row to progress.csv
+        every agent_every decisions: save the agent (agents/step-N.pt)
+        every checkpoint_every decisions: commit a checkpoint (resume continues from it)
+
+Each call of `train` works with any gymnasium env whose observation is a Box (a vector, or
+an HWC uint8 image for DDPG) and whose action space suits the agent (Discrete for DDQN, a
+bounded Box for the others, rescaled to [-1, 1]^n by `envs.UnitActions`).
+
+progress.csv, one row per evaluation:
 
     step, episodes, updates, wall_time, sps, train_return_mean, train_episodes,
     eval_return_mean, eval_return_std, eval_length_mean, eval_episodes,
     reach_entrance, reach_first_exit, reach_second_exit, reach_desired_exit, reach_goal,
     <the agent's losses, averaged since the previous row>
 
-`reach_<name>` is the share of evaluation episodes whose final `info["checkpoint"]` (the
-highest of the task's five checkpoints reached, 0..5) is at least that checkpoint; empty
-when the env does not report checkpoints.
+`reach_<name>` is the share of evaluation episodes whose final `info["checkpoint"]` is at
+least that checkpoint; empty when the env does not report checkpoints.
 
-Repeatability: every training episode k starts with `env.reset(seed=f(seed, k))`, every
-evaluation episode i with `reset(seed=g(seed, i))` (the same evaluation episodes each time),
-and the agent, the buffer and the loop draw from their own generators seeded from `seed`.
-The same seed gives the same learning curve on the same machine (CPU, same torch threads).
-The thread count matters: it changes the order of floating-point sums, and a policy near
-a decision boundary can then drive a different episode (on the empty roundabout, where every
-episode is the same, one shipped agent reaches the goal on two threads and stops after the
-desired exit on one). `evaluate` therefore runs on one thread by default, as the sweep's
-training runs and their evaluations do (`torch_threads`).
+Repeatability: training episode k starts with `reset(seed=episode_seed(seed, TRAINING, k))`,
+evaluation episode i with `reset(seed=episode_seed(seed, EVALUATION_DURING_TRAINING, i))`,
+and the agent, the buffer and the loop draw from their own generators seeded from `seed`: the
+same seed gives the same learning curve on the same machine (CPU, same torch threads).
 
-Run directory: `config.json` (the settings), `progress.csv`, `model.pt` (the latest agent,
-for `load`), `checkpoint.pt` (everything needed to resume: weights, optimizers, counters,
-every RNG state, a pickled copy of the training env mid-episode when it can be pickled) and
-`buffer.npz` (the replay buffer, unless `save_buffer=False`). A resumed run with the buffer
-and the env copy continues exactly as an uninterrupted one; without the env copy it starts a
-new (deterministically seeded) episode; without the buffer it refills an empty one.
+Resume is exact: the loop's state (`LoopState`), the agent's, the buffer's and every RNG's
+are saved as plain data (`run_folder`), and the training env is rebuilt by resetting it with
+its episode's seed and replaying the episode's actions; a resumed run then continues as an
+uninterrupted one (tests/test_agents_loop.py). If the replay does not give back the saved
+observation, resume stops and says so.
 """
 
 from __future__ import annotations
 
-import contextlib
-import csv
 import dataclasses
-import json
 import math
 import os
-import pickle
 import random
-import shutil
 import time
 import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from drlurban.agents import plain
 from drlurban.agents.algorithms import ALGOS, make_config
 from drlurban.agents.buffer import NStepTransitions, ReplayBuffer
-CHECKPOINT_NAMES = ("entrance", "first_exit", "second_exit", "desired_exit", "goal")
-TRAIN_STREAM, EVAL_STREAM = 0, 1
+from drlurban.agents.envs import EnvSpec, env_factory, prepare, random_action
+from drlurban.agents.evaluation import evaluate, run_episodes, summarize, torch_threads  # noqa: F401  (re-exported)
+from drlurban.agents.agent_file import load  # noqa: F401  (re-exported)
+from drlurban.agents.run_folder import BUFFER_FIELDS, ProgressLog, RunFolder
+from drlurban.task.vocabulary import CHECKPOINTS, TRAINING, episode_seed
 
-EnvSpec = str | Callable[[], gym.Env]
-
-
-# -- environments -----------------------------------------------------------------------------
-def episode_seed(seed: int, stream: int, index: int) -> int:
-    """The reset seed of episode `index` of a stream (training 0, evaluation 1)."""
-    return int(np.random.SeedSequence([seed, stream, index]).generate_state(1)[0])
-
-
-def env_factory(env: EnvSpec, env_kwargs: dict | None = None) -> Callable[[], gym.Env]:
-    """A function making the env: `env` is a gymnasium id (made with `env_kwargs`) or already
-    such a function. (The task's id is registered by drlurban/__init__.py, which has run
-    before any module of the package.)"""
-    if callable(env):
-        return env
-    kwargs = dict(env_kwargs or {})
-
-    def make() -> gym.Env:
-        return gym.make(env, **kwargs)
-
-    return make
+CHECKPOINT_NAMES = CHECKPOINTS
+#: Settings of a run that a resume must not change (`steps` may grow).
+FIXED_ON_RESUME = ("algo", "seed", "config", "env", "env_kwargs", "eval_every", "eval_steps", "checkpoint_every",
+                   "agent_every", "save_buffer")
 
 
-class UnitActions(gym.ActionWrapper):
-    """Actions in [-1, 1]^n mapped linearly onto a bounded Box (picklable, unlike
-    gymnasium's RescaleAction, so that checkpoints can hold the env)."""
+@dataclass
+class LoopState:
+    """Where the loop is: made fresh, restored from a checkpoint and written to one.
 
-    def __init__(self, env: gym.Env):
-        super().__init__(env)
-        space = env.action_space
-        self.low, self.high = space.low.astype(np.float64), space.high.astype(np.float64)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, space.shape, np.float32)
+    step is t, the decisions taken; episode_step is t_p, the decisions into the current
+    training episode, whose actions so far are `episode_actions` (replayed on resume);
+    `pending` holds the n-step transitions not yet written to the buffer; the returns and
+    loss sums are those since the last row of progress.csv."""
 
-    def action(self, action):
-        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        return (self.low + 0.5 * (a + 1.0) * (self.high - self.low)).astype(self.env.action_space.dtype)
+    step: int = 0
+    episodes: int = 0
+    episode_step: int = 0
+    episode_return: float = 0.0
+    episode_actions: list = field(default_factory=list)
+    pending: list = field(default_factory=list)
+    train_returns: list = field(default_factory=list)
+    loss_sums: dict = field(default_factory=dict)
+    loss_counts: dict = field(default_factory=dict)
+    wall_time: float = 0.0
+    obs: Any = None
+
+    def record(self, action, reward: float) -> None:
+        self.episode_actions.append(action)
+        self.episode_return += float(reward)
+        self.episode_step += 1
+
+    def end_episode(self) -> None:
+        self.train_returns.append(self.episode_return)
+        self.episodes += 1
+        self.episode_step, self.episode_return, self.episode_actions = 0, 0.0, []
+
+    def add_losses(self, losses: dict) -> None:
+        for k, v in losses.items():
+            self.loss_sums[k] = self.loss_sums[k] + v if k in self.loss_sums else v
+            self.loss_counts[k] = self.loss_counts.get(k, 0) + 1
+
+    def clear_row(self) -> None:
+        self.train_returns.clear()
+        self.loss_sums.clear()
+        self.loss_counts.clear()
 
 
-def _prepare(env: gym.Env) -> gym.Env:
-    space = env.action_space
-    if isinstance(space, gym.spaces.Box) and not (np.all(space.low == -1.0) and np.all(space.high == 1.0)):
-        if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
-            raise ValueError(f"continuous agents need a bounded action space, got {space}")
-        env = UnitActions(env)
-    return env
+@dataclass
+class Run:
+    """Everything one training run works with, built from its settings and seed."""
 
+    algo: str
+    cfg: Any
+    seed: int
+    agent: Any
+    buffer: ReplayBuffer
+    transitions: NStepTransitions
+    rng: np.random.Generator
+    train_env: Any
+    eval_env: Any
 
-def random_action(space, rng: np.random.Generator):
-    if isinstance(space, gym.spaces.Discrete):
-        return int(space.start + rng.integers(space.n))
-    if isinstance(space, gym.spaces.Box):
-        return rng.uniform(space.low, space.high).astype(space.dtype)
-    raise TypeError(f"unsupported action space {space}")
+    @classmethod
+    def build(cls, algo: str, cfg, seed: int, make_env, make_eval_env, device: str) -> "Run":
+        torch.manual_seed(seed)
+        np.random.seed(seed % 2**32)
+        random.seed(seed)
+        train_env, eval_env = prepare(make_env()), prepare(make_eval_env())
+        agent = ALGOS[algo](train_env.observation_space, train_env.action_space, cfg, seed=seed, device=device)
+        buffer = ReplayBuffer.for_spaces(train_env.observation_space, train_env.action_space, cfg.buffer_size, seed=seed + 1)
+        transitions = NStepTransitions(buffer, getattr(cfg, "n_step", 1), getattr(cfg, "gamma", 1.0))
+        rng = np.random.default_rng([seed, 2])  # the initial random actions
+        return cls(algo, cfg, seed, agent, buffer, transitions, rng, train_env, eval_env)
 
+    def start_episode(self, state: LoopState):
+        obs, _ = self.train_env.reset(seed=episode_seed(self.seed, TRAINING, state.episodes))
+        self.agent.reset_noise()
+        return obs
 
-# -- evaluation -------------------------------------------------------------------------------
-def run_episodes(agent, env: gym.Env, seed: int, *, episodes: int | None = None, min_steps: int | None = None,
-                 deterministic: bool = True, stream: int = EVAL_STREAM) -> list[dict]:
-    """Runs whole episodes with `agent.act` until `episodes` are done or at least `min_steps`
-    steps were taken. One dict an episode: seed, return, length, checkpoint,
-    checkpoint_name, termination, collision_kind (from the final info when present)."""
-    if (episodes is None) == (min_steps is None):
-        raise ValueError("give exactly one of episodes or min_steps")
-    out, total = [], 0
-    while (episodes is not None and len(out) < episodes) or (min_steps is not None and total < min_steps):
-        s = episode_seed(seed, stream, len(out))
-        obs, info = env.reset(seed=s)
-        ret, length, done = 0.0, 0, False
-        while not done:
-            obs, r, terminated, truncated, info = env.step(agent.act(obs, deterministic=deterministic))
-            ret += float(r)
-            length += 1
-            done = terminated or truncated
-        total += length
-        out.append({
-            "seed": s, "return": ret, "length": length,
-            "checkpoint": info.get("checkpoint"), "checkpoint_name": info.get("checkpoint_name"),
-            "termination": info.get("termination", "terminated" if terminated else "truncated"),
-            "collision_kind": (info.get("collision") or {}).get("kind", ""),
+    # -- checkpoints ----------------------------------------------------------------------
+    def checkpoint(self, state: LoopState) -> dict:
+        state.pending = list(self.transitions.pending)
+        return plain.to_plain({
+            "algo": self.algo, "seed": self.seed, "loop": dataclasses.asdict(state),
+            "agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(include_data=False),
+            "rng": {"loop": self.rng.bit_generator.state, "torch": torch.get_rng_state(),
+                    "numpy": np.random.get_state(), "python": random.getstate()},
         })
-    return out
+
+    def restore(self, checkpoint: dict, buffer: dict | None) -> LoopState:
+        checkpoint = plain.from_plain(checkpoint)
+        state = LoopState(**checkpoint["loop"])
+        self.agent.load_state_dict(checkpoint["agent"])
+        if buffer is None:
+            warnings.warn("no saved replay buffer: resuming with an empty one", stacklevel=3)
+            self.buffer.load_state_dict({"rng": checkpoint["buffer"]["rng"]})
+        else:
+            self.buffer.load_state_dict({**checkpoint["buffer"], **buffer})
+        self.transitions.pending.extend(state.pending)
+        obs = self.replay_episode(state)
+        self.rng.bit_generator.state = checkpoint["rng"]["loop"]
+        torch.set_rng_state(checkpoint["rng"]["torch"])
+        np.random.set_state(checkpoint["rng"]["numpy"])
+        random.setstate(checkpoint["rng"]["python"])
+        state.obs = obs
+        return state
+
+    def replay_episode(self, state: LoopState):
+        """The training env back where the checkpoint left it: reset with the episode's seed,
+        then the episode's actions again."""
+        obs, _ = self.train_env.reset(seed=episode_seed(self.seed, TRAINING, state.episodes))
+        for action in state.episode_actions:
+            obs, *_ = self.train_env.step(action)
+        if not np.array_equal(np.asarray(obs), np.asarray(state.obs)):
+            raise RuntimeError(
+                f"resume cannot continue exactly: replaying training episode {state.episodes} ({state.episode_step} "
+                "decisions) did not give back the saved observation (the env is not deterministic given its reset "
+                "seed and actions, or its code changed since the checkpoint)")
+        return obs
 
 
-def summarize(episodes: list[dict]) -> dict:
-    """Mean and std of the returns, the share reaching each checkpoint, termination counts
-    and, for collisions, their kinds (rear_end, hit_from_behind, side)."""
-    returns = np.array([e["return"] for e in episodes], dtype=np.float64)
-    summary: dict[str, Any] = {
-        "episodes": len(episodes),
-        "return_mean": float(returns.mean()) if len(returns) else math.nan,
-        "return_std": float(returns.std()) if len(returns) else math.nan,
-        "length_mean": float(np.mean([e["length"] for e in episodes])) if episodes else math.nan,
-    }
-    if episodes and all(e["checkpoint"] is not None for e in episodes):
-        reached = np.array([int(e["checkpoint"]) for e in episodes])
-        summary["reach"] = {name: float((reached >= k).mean()) for k, name in enumerate(CHECKPOINT_NAMES, start=1)}
-    else:
-        summary["reach"] = None
-    causes: dict[str, int] = {}
-    for e in episodes:
-        causes[str(e["termination"])] = causes.get(str(e["termination"]), 0) + 1
-    summary["terminations"] = causes
-    kinds: dict[str, int] = {}
-    for e in episodes:
-        if e.get("collision_kind"):
-            kinds[e["collision_kind"]] = kinds.get(e["collision_kind"], 0) + 1
-    summary["collision_kinds"] = kinds
-    return summary
-
-
-# -- agents -----------------------------------------------------------------------------------
-def load(path, device: str = "cpu"):
-    """The agent saved at `path` (a model.pt, or a run directory), ready for
-    `agent.act(obs, deterministic=True)`."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "model.pt"
-    data = torch.load(path, map_location=device, weights_only=False)
-    algo = data["algo"]
-    agent = ALGOS[algo](data["observation_space"], data["action_space"], make_config(algo, data["config"]), device=device)
-    agent.nets.load_state_dict(data["nets"])
-    return agent
-
-
-# -- run directories --------------------------------------------------------------------------
-def _prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> None:
-    if resume:
-        if not (run_dir / "checkpoint.pt").exists():
-            raise FileNotFoundError(f"nothing to resume: {run_dir / 'checkpoint.pt'} does not exist")
-        return
-    if run_dir.exists() and any(run_dir.iterdir()):
-        if not overwrite:
-            raise FileExistsError(f"{run_dir} exists and is not empty; pass resume=True or overwrite=True")
-        if not (run_dir / "config.json").exists():
-            raise FileExistsError(f"{run_dir} does not look like a run directory (no config.json); not deleting it")
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-
-
-def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
-def _save_buffer(buffer: ReplayBuffer, path: Path) -> None:
-    state = buffer.state_dict(include_data=True)
-    tmp = path.with_name("buffer.tmp.npz")
-    np.savez(tmp, **{k: state[k] for k in ("obs", "next_obs", "actions", "rewards", "terminated", "horizons")})
-    os.replace(tmp, path)
-
-
-def _load_buffer(buffer: ReplayBuffer, meta: dict, path: Path) -> None:
-    if path.exists() and meta.get("size", 0) > 0:
-        with np.load(path) as data:
-            buffer.load_state_dict({**meta, **{k: data[k] for k in data.files}})
-    else:
-        warnings.warn("no saved replay buffer: resuming with an empty one", stacklevel=3)
-        buffer.load_state_dict({"rng": meta["rng"]})
-
-
-def _csv_columns(agent) -> list[str]:
+def _columns(agent) -> list[str]:
     return [
         "step", "episodes", "updates", "wall_time", "sps", "train_return_mean", "train_episodes",
         "eval_return_mean", "eval_return_std", "eval_length_mean", "eval_episodes",
-        *[f"reach_{n}" for n in CHECKPOINT_NAMES], *agent.loss_names,
+        *[f"reach_{n}" for n in CHECKPOINTS], *agent.loss_names,
     ]
 
 
-def _truncate_csv(path: Path, step: int, eval_every: int) -> None:
-    """Keeps the rows a run that never stopped would have had up to `step`."""
-    if not path.exists():
-        return
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-        fields = rows[0].keys() if rows else None
-    keep = [r for r in rows if int(r["step"]) < step or (int(r["step"]) == step and step % eval_every == 0)]
-    if fields is None:
-        return
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(fields))
-        w.writeheader()
-        w.writerows(keep)
+def _progress_row(run: Run, state: LoopState, eval_steps: int, sps: float) -> dict:
+    ev = summarize(run_episodes(run.agent, run.eval_env, run.seed, min_steps=eval_steps))
+    row: dict[str, Any] = {
+        "step": state.step, "episodes": state.episodes, "updates": run.agent.n_updates,
+        "wall_time": round(state.wall_time, 3), "sps": round(sps, 2),
+        "train_return_mean": float(np.mean(state.train_returns)) if state.train_returns else "",
+        "train_episodes": len(state.train_returns),
+        "eval_return_mean": ev["return_mean"], "eval_return_std": ev["return_std"],
+        "eval_length_mean": ev["length_mean"], "eval_episodes": ev["episodes"],
+    }
+    for name in CHECKPOINTS:
+        row[f"reach_{name}"] = ev["reach"][name] if ev["reach"] else ""
+    for k in run.agent.loss_names:
+        row[k] = float(state.loss_sums[k]) / state.loss_counts[k] if state.loss_counts.get(k) else ""
+    return row
 
 
-# -- training ---------------------------------------------------------------------------------
+def _settings(algo, seed, steps, cfg, env, env_kwargs, eval_every, eval_steps, checkpoint_every, agent_every,
+              save_buffer, device) -> dict:
+    return {
+        "algo": algo, "seed": seed, "steps": steps, "config": dataclasses.asdict(cfg),
+        "env": env if isinstance(env, str) else repr(env), "env_kwargs": env_kwargs or {},
+        "eval_every": eval_every, "eval_steps": eval_steps, "checkpoint_every": checkpoint_every,
+        "agent_every": agent_every, "save_buffer": save_buffer, "device": device,
+    }
+
+
+def _check_resume(recorded: dict, wanted: dict, run_dir: Path) -> None:
+    """Refuses a resume whose settings differ from the run's (naming each), except `steps`."""
+    plain_wanted = plain.json_round_trip(wanted)
+    differ = [f"{k}: {recorded.get(k)!r} in the run, {plain_wanted.get(k)!r} now"
+              for k in FIXED_ON_RESUME if k in recorded and recorded.get(k) != plain_wanted.get(k)]
+    if differ:
+        raise ValueError(f"cannot resume {run_dir} with other settings than it was started with: " + "; ".join(differ))
+
+
+def _positive(name: str, value, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
 def train(
     algo: str,
     env: EnvSpec,
@@ -260,225 +245,96 @@ def train(
     eval_every: int = 5000,
     eval_steps: int = 1000,
     checkpoint_every: int | None = None,
+    agent_every: int = 20_000,
     save_buffer: bool = True,
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = True,
     device: str = "cpu",
 ) -> Path:
-    """Trains `algo` ("ddqn", "td3", "sac", "ddpg") for `steps` env steps in total and returns
+    """Trains `algo` ("ddqn", "td3", "sac", "ddpg") for `steps` decisions in total and returns
     the run directory. `config`: the agent's config, or a dict of overrides of its defaults.
     `eval_env` defaults to another instance of `env`. `checkpoint_every` defaults to
-    `eval_every`. With `resume=True` the run continues from `run_dir/checkpoint.pt` up to
-    `steps`; `overwrite=True` deletes an existing run directory first."""
+    `eval_every`. With `resume=True` the run continues from its committed checkpoint up to
+    `steps` (with the settings it was started with); `overwrite=True` deletes an existing run
+    directory first."""
     if algo not in ALGOS:
-        raise ValueError(f"unknown algo {algo!r}; one of {sorted(ALGOS)}")
-    run_dir = Path(run_dir)
+        raise ValueError(f"unknown algo {algo!r}; accepted: {sorted(ALGOS)}")
+    for name, value in (("steps", steps), ("eval_every", eval_every), ("eval_steps", eval_steps),
+                        ("agent_every", agent_every)):
+        _positive(name, value)
+    _positive("checkpoint_every", checkpoint_every, allow_none=True)
     checkpoint_every = checkpoint_every or eval_every
-    _prepare_run_dir(run_dir, resume, overwrite)
-    make_env = env_factory(env, env_kwargs)
-    make_eval_env = env_factory(eval_env, env_kwargs) if eval_env is not None else make_env
-
-    ckpt = torch.load(run_dir / "checkpoint.pt", weights_only=False) if resume else None
-    if ckpt is not None:
-        if ckpt["algo"] != algo:
-            raise ValueError(f"{run_dir} holds a {ckpt['algo']} run, not {algo}")
-        cfg = make_config(algo, ckpt["config"])
-        if config is not None and make_config(algo, config) != cfg:
-            raise ValueError("the config differs from the one of the run being resumed")
-        seed = ckpt["seed"]
-    else:
-        cfg = make_config(algo, config)
-        settings = {
-            "algo": algo, "seed": seed, "steps": steps, "config": dataclasses.asdict(cfg),
-            "env": env if isinstance(env, str) else repr(env), "env_kwargs": env_kwargs or {},
-            "eval_every": eval_every, "eval_steps": eval_steps, "checkpoint_every": checkpoint_every,
-            "save_buffer": save_buffer, "device": device,
-        }
-        (run_dir / "config.json").write_text(json.dumps(settings, indent=2, default=str) + "\n")
-
-    # -- build everything from the seed (a resume then overwrites the states) ---------------
-    torch.manual_seed(seed)
-    np.random.seed(seed % 2**32)
-    random.seed(seed)
-    if ckpt is not None and ckpt.get("env") is not None:
-        train_env = pickle.loads(ckpt["env"])
-    else:
-        train_env = _prepare(make_env())
-    eval_env_ = _prepare(make_eval_env())
-    agent = ALGOS[algo](train_env.observation_space, train_env.action_space, cfg, seed=seed, device=device)
-    buffer = ReplayBuffer.for_spaces(train_env.observation_space, train_env.action_space, cfg.buffer_size, seed=seed + 1)
-    transitions = NStepTransitions(buffer, getattr(cfg, "n_step", 1), getattr(cfg, "gamma", 1.0))
-    rng = np.random.default_rng([seed, 2])  # the initial random actions
-
-    columns = _csv_columns(agent)
-    csv_path = run_dir / "progress.csv"
-    if ckpt is None:
-        t, episodes, wall_offset = 0, 0, 0.0
-        train_returns: list[float] = []
-        loss_sums: dict[str, torch.Tensor] = {}
-        loss_counts: dict[str, int] = {}
-        obs, _ = train_env.reset(seed=episode_seed(seed, TRAIN_STREAM, 0))
-        agent.reset_noise()
-        t_p, ep_return = 0, 0.0
-        with open(csv_path, "w", newline="") as f:
-            csv.writer(f).writerow(columns)
-    else:
-        agent.load_state_dict(ckpt["agent"])
-        _load_buffer(buffer, ckpt["buffer"], run_dir / "buffer.npz")
-        t, episodes, wall_offset = ckpt["step"], ckpt["episodes"], ckpt["wall_time"]
-        train_returns, loss_sums, loss_counts = ckpt["train_returns"], ckpt["loss_sums"], ckpt["loss_counts"]
-        rng.bit_generator.state = ckpt["rng"]["loop"]
-        torch.set_rng_state(ckpt["rng"]["torch"])
-        np.random.set_state(ckpt["rng"]["numpy"])
-        random.setstate(ckpt["rng"]["python"])
-        if ckpt.get("env") is not None:
-            obs, t_p, ep_return = ckpt["obs"], ckpt["episode_step"], ckpt["episode_return"]
-            transitions.pending.extend(ckpt.get("pending", []))
-        else:
-            warnings.warn("the training env was not saved: resuming with a new episode", stacklevel=2)
-            obs, _ = train_env.reset(seed=episode_seed(seed, TRAIN_STREAM, episodes))
-            agent.reset_noise()
-            t_p, ep_return = 0, 0.0
-        _truncate_csv(csv_path, t, eval_every)
-
-    def save_checkpoint() -> None:
+    cfg = make_config(algo, config)
+    settings = _settings(algo, seed, steps, cfg, env, env_kwargs, eval_every, eval_steps, checkpoint_every,
+                         agent_every, save_buffer, device)
+    with RunFolder.open(run_dir, resume=resume, overwrite=overwrite) as folder:
+        if resume:
+            recorded = folder.settings()
+            if config is None:  # the run's own agent settings
+                cfg = make_config(algo, recorded["config"])
+                settings["config"] = dataclasses.asdict(cfg)
+            _check_resume(recorded, settings, folder.path)
+        folder.write_settings(settings)
+        make_env = env_factory(env, env_kwargs)
+        make_eval_env = env_factory(eval_env, env_kwargs) if eval_env is not None else make_env
+        run = Run.build(algo, cfg, seed, make_env, make_eval_env, device)
         try:
-            env_bytes = pickle.dumps(train_env)
-        except Exception as err:  # e.g. an env holding a window or a simulator connection
-            warnings.warn(f"could not pickle the training env ({err}); a resume will start a new episode", stacklevel=2)
-            env_bytes = None
-        buffer_meta = buffer.state_dict(include_data=False)
-        if save_buffer:
-            _save_buffer(buffer, run_dir / "buffer.npz")
-        else:
-            buffer_meta["size"] = 0  # nothing to restore
-        _atomic_save({
-            "algo": algo, "config": dataclasses.asdict(cfg), "seed": seed,
-            "step": t, "episodes": episodes, "episode_step": t_p, "episode_return": ep_return, "obs": obs,
-            "pending": list(transitions.pending),
-            "train_returns": list(train_returns), "loss_sums": dict(loss_sums), "loss_counts": dict(loss_counts),
-            "wall_time": wall_offset + time.perf_counter() - start,
-            "agent": agent.state_dict(), "buffer": buffer_meta,
-            "rng": {"loop": rng.bit_generator.state, "torch": torch.get_rng_state(),
-                    "numpy": np.random.get_state(), "python": random.getstate()},
-            "env": env_bytes,
-        }, run_dir / "checkpoint.pt")
-        agent.save(run_dir / "model.pt")
+            _loop(run, folder, steps, resume, eval_every, eval_steps, checkpoint_every, agent_every, save_buffer, progress)
+        finally:
+            run.train_env.close()
+            run.eval_env.close()
+    return Path(run_dir)
 
-    def log_row() -> dict:
-        nonlocal last_t, last_time
-        now = time.perf_counter()
-        ev = summarize(run_episodes(agent, eval_env_, seed, min_steps=eval_steps))
-        row: dict[str, Any] = {
-            "step": t, "episodes": episodes, "updates": agent.n_updates,
-            "wall_time": round(wall_offset + now - start, 3),
-            "sps": round((t - last_t) / max(now - last_time, 1e-9), 2),
-            "train_return_mean": float(np.mean(train_returns)) if train_returns else "",
-            "train_episodes": len(train_returns),
-            "eval_return_mean": ev["return_mean"], "eval_return_std": ev["return_std"],
-            "eval_length_mean": ev["length_mean"], "eval_episodes": ev["episodes"],
-        }
-        for name in CHECKPOINT_NAMES:
-            row[f"reach_{name}"] = ev["reach"][name] if ev["reach"] else ""
-        for k in agent.loss_names:
-            row[k] = float(loss_sums[k]) / loss_counts[k] if loss_counts.get(k) else ""
-        with open(csv_path, "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=columns).writerow(row)
-        if t % eval_every == 0:  # an extra row at the end of a run leaves the sums to the next row on the grid
-            train_returns.clear()
-            loss_sums.clear()
-            loss_counts.clear()
-        last_t, last_time = t, time.perf_counter()
-        return row
 
-    start = last_time = time.perf_counter()
-    last_t = t
-    bar = tqdm(total=steps, initial=t, disable=not progress, desc=f"{algo} seed {seed}", dynamic_ncols=True)
+def _loop(run: Run, folder: RunFolder, steps: int, resume: bool, eval_every: int, eval_steps: int,
+          checkpoint_every: int, agent_every: int, save_buffer: bool, progress: bool) -> None:
+    """The loop of the module's docstring; the state lives in one `LoopState`."""
+    log = ProgressLog(folder.path / "progress.csv", _columns(run.agent))
+    if resume:
+        state = run.restore(*folder.load_checkpoint())
+        log.truncate(state.step, eval_every)
+    else:
+        state = LoopState()
+        state.obs = run.start_episode(state)
+        log.start()
+    cfg, agent, buffer = run.cfg, run.agent, run.buffer
+    started, wall_before = time.perf_counter(), state.wall_time
+    last_step, last_time = state.step, started
+    bar = tqdm(total=steps, initial=state.step, disable=not progress, desc=f"{run.algo} seed {run.seed}", dynamic_ncols=True)
     try:
-        while t < steps:
+        while state.step < steps:
+            t = state.step
             if t < cfg.learning_starts:
-                action = random_action(train_env.action_space, rng)
+                action = random_action(run.train_env.action_space, run.rng)
             else:
-                action = agent.explore(obs, step=t, episode_step=t_p)
-            next_obs, reward, terminated, truncated, _ = train_env.step(action)
-            transitions.add(obs, action, float(reward), next_obs, terminated, episode_over=terminated or truncated)
-            obs, ep_return, t_p = next_obs, ep_return + float(reward), t_p + 1
-
+                action = agent.explore(state.obs, step=t, episode_step=state.episode_step)
+            next_obs, reward, terminated, truncated, _ = run.train_env.step(action)
+            run.transitions.add(state.obs, action, float(reward), next_obs, terminated, episode_over=terminated or truncated)
+            state.record(action, reward)
+            state.obs = next_obs
             if t >= cfg.learning_starts and len(buffer) >= cfg.batch_size:
-                for k, v in agent.update(buffer.sample(cfg.batch_size)).items():
-                    loss_sums[k] = loss_sums[k] + v if k in loss_sums else v
-                    loss_counts[k] = loss_counts.get(k, 0) + 1
-            t += 1
-
+                state.add_losses(agent.update(buffer.sample(cfg.batch_size)))
+            state.step += 1
             if terminated or truncated:
-                train_returns.append(ep_return)
-                episodes += 1
-                obs, _ = train_env.reset(seed=episode_seed(seed, TRAIN_STREAM, episodes))
-                agent.reset_noise()
-                t_p, ep_return = 0, 0.0
+                state.end_episode()
+                state.obs = run.start_episode(state)
 
-            if t % eval_every == 0 or t == steps:
-                row = log_row()
-                bar.set_postfix(eval_return=f"{row['eval_return_mean']:.2f}", episodes=episodes)
-            if t % checkpoint_every == 0 or t == steps:
-                save_checkpoint()
+            state.wall_time = wall_before + time.perf_counter() - started
+            if state.step % eval_every == 0 or state.step == steps:
+                now = time.perf_counter()
+                row = _progress_row(run, state, eval_steps, (state.step - last_step) / max(now - last_time, 1e-9))
+                log.append(row)
+                if state.step % eval_every == 0:  # an extra row at the end of a run leaves the sums to the next row
+                    state.clear_row()
+                last_step, last_time = state.step, time.perf_counter()
+                bar.set_postfix(eval_return=f"{row['eval_return_mean']:.2f}", episodes=state.episodes)
+            if state.step % agent_every == 0:
+                folder.save_agent(agent, state.step)
+            if state.step % checkpoint_every == 0 or state.step == steps:
+                data = buffer.state_dict(include_data=True) if save_buffer else None
+                folder.commit(run.checkpoint(state), agent, state.step,
+                              {k: data[k] for k in BUFFER_FIELDS} if data is not None and len(buffer) else None)
             bar.update(1)
     finally:
         bar.close()
-        train_env.close()
-        eval_env_.close()
-    return run_dir
-
-
-# -- evaluation of a saved agent --------------------------------------------------------------
-@contextlib.contextmanager
-def torch_threads(threads: int | None):
-    """Runs the block on `threads` torch CPU threads (None: leave them as they are), then
-    restores the previous count."""
-    before = torch.get_num_threads()
-    if threads is not None:
-        if not isinstance(threads, int) or threads < 1:
-            raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
-        torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
-def evaluate(agent_path, env: EnvSpec | None = None, episodes: int = 50, seed: int = 0, *,
-             env_kwargs: dict | None = None, csv_path=None, deterministic: bool = True, device: str = "cpu",
-             threads: int | None = 1) -> dict:
-    """Evaluates a saved agent (a model.pt or a run directory) for `episodes` episodes and
-    returns `summarize()`'s dict (return mean/std, `reach` = success rate at each of the five
-    checkpoints, `terminations` = counts by cause) plus `per_episode`. `env` defaults to the
-    env id and kwargs recorded in the run's config.json (`env_kwargs` update those). With
-    `csv_path`, one row an episode is written there. `threads`: torch threads during the
-    evaluation (default 1, as in the sweep, whose published episodes it then repeats
-    exactly; None: the caller's setting)."""
-    with torch_threads(threads):
-        return _evaluate(Path(agent_path), env, episodes, seed, env_kwargs, csv_path, deterministic, device)
-
-
-def _evaluate(agent_path: Path, env, episodes, seed, env_kwargs, csv_path, deterministic, device) -> dict:
-    agent = load(agent_path, device=device)
-    if env is None:
-        settings_path = (agent_path if agent_path.is_dir() else agent_path.parent) / "config.json"
-        if not settings_path.exists():
-            raise ValueError("no env given and no config.json next to the agent")
-        settings = json.loads(settings_path.read_text())
-        env, env_kwargs = settings["env"], {**settings.get("env_kwargs", {}), **(env_kwargs or {})}
-    eval_env = _prepare(env_factory(env, env_kwargs)())
-    try:
-        per_episode = run_episodes(agent, eval_env, seed, episodes=episodes, deterministic=deterministic)
-    finally:
-        eval_env.close()
-    results = summarize(per_episode)
-    results["per_episode"] = per_episode
-    if csv_path is not None:
-        with open(csv_path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(per_episode[0].keys()))
-            w.writeheader()
-            w.writerows(per_episode)
-    return results

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from drlurban.agents.loop import torch_threads
+from drlurban.agents.evaluation import torch_threads
 
 #: the agents whose critic `action_value` reads
 SUPPORTED = ("ddqn", "td3", "sac")

@@ -44,11 +44,11 @@ def resolve_driver(driver: str) -> Path | None:
 def run_episode(scenario: str = "dense", seed: int = 0, agent_path: Path | None = None, max_decisions: int | None = None):
     """Frames (RGB arrays), the last info and the return of one episode (or of its first
     `max_decisions` decisions). An agent drives on one torch thread, as in the evaluation
-    that the results table counts (see drlurban.agents.loop on threads), so that an episode
+    that the results table counts (see drlurban.agents.evaluation on threads), so that an episode
     seed drives here the episode it drove there."""
     if agent_path is None:
         return _run_episode(scenario, seed, None, max_decisions)
-    from drlurban.agents.loop import torch_threads
+    from drlurban.agents.evaluation import torch_threads
 
     with torch_threads(1):
         return _run_episode(scenario, seed, agent_path, max_decisions)
@@ -57,7 +57,7 @@ def run_episode(scenario: str = "dense", seed: int = 0, agent_path: Path | None 
 def _run_episode(scenario, seed, agent_path, max_decisions):
     kwargs = {"scenario": scenario, "render_mode": "rgb_array"}
     if agent_path is not None:
-        from drlurban.agents.loop import load
+        from drlurban.agents.agent_file import load
 
         agent = load(agent_path)
         folder = agent_path if agent_path.is_dir() else agent_path.parent

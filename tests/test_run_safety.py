@@ -1,0 +1,183 @@
+"""Files that are safe to open and run folders that survive a crash.
+
+- Every file the package reads (agents, checkpoints, VAE weights, buffers, datasets) is read
+  without pickle: a file carrying a pickled payload is refused and the payload never runs.
+- A run folder after a failure at any step of a checkpoint's save (a kill, a full disk)
+  resumes and then equals the uninterrupted run; model.pt is never older than the checkpoint;
+  a second process on the same folder is refused.
+"""
+
+import errno
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agent_envs import Reach1D
+from drlurban.agents import agent_file, evaluate, load, run_folder, train
+from drlurban.agents.run_folder import RunFolder, RunFolderBusy, committed_step
+from test_agents_loop import assert_same_weights, curve, tiny_run, weights
+
+torch.set_num_threads(1)
+
+
+class Payload:
+    """Unpickling this writes the file `marker`: code run by opening a file."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+def poisoned(path: Path, marker: Path, **fields) -> Path:
+    torch.save({"format": agent_file.FORMAT, "format_version": 1, "payload": Payload(marker), **fields}, path)
+    return path
+
+
+def test_poisoned_agent_file_is_refused_and_never_runs(tmp_path):
+    marker = tmp_path / "ran"
+    path = poisoned(tmp_path / "model.pt", marker, algo="sac")
+    with pytest.raises(agent_file.UnsafeFile, match="pickle"):
+        load(path)
+    with pytest.raises(agent_file.UnsafeFile):
+        evaluate(path, Reach1D, episodes=1)
+    assert not marker.exists()
+
+
+def test_poisoned_checkpoint_is_refused_on_resume(tmp_path):
+    marker = tmp_path / "ran"
+    run = tiny_run("sac", tmp_path / "r", 60)
+    state = run / "checkpoints" / (run / "CHECKPOINT").read_text() / "state.pt"
+    poisoned(state, marker)
+    with pytest.raises(agent_file.UnsafeFile, match="training checkpoint"):
+        tiny_run("sac", run, 120, resume=True)
+    assert not marker.exists()
+
+
+def test_poisoned_vae_weights_and_buffer_are_refused(tmp_path):
+    from drlurban.vae import load_weights
+
+    marker = tmp_path / "ran"
+    torch.save({"encoder": Payload(marker)}, tmp_path / "vae.pt")
+    with pytest.raises(Exception):
+        load_weights(tmp_path / "vae.pt")
+    np.save(tmp_path / "objects.npy", np.array([Payload(marker)], dtype=object), allow_pickle=True)
+    with pytest.raises(ValueError):
+        np.load(tmp_path / "objects.npy")  # allow_pickle=False, as every loader of the package
+    assert not marker.exists()
+
+
+def test_old_agent_format_names_the_conversion(tmp_path):
+    import gymnasium as gym
+
+    torch.save({"algo": "sac", "observation_space": gym.spaces.Box(-1, 1, (3,)), "nets": {}}, tmp_path / "old.pt")
+    with pytest.raises(agent_file.UnsafeFile):
+        load(tmp_path / "old.pt")
+    torch.save({"algo": "sac", "nets": {}}, tmp_path / "plain_old.pt")
+    with pytest.raises(ValueError, match="convert_agent_files"):
+        load(tmp_path / "plain_old.pt")
+
+
+def test_saved_agent_is_plain_data_with_metadata(tmp_path):
+    run = tiny_run("td3", tmp_path / "r", 60)
+    data = torch.load(run / "model.pt", weights_only=True)
+    assert data["algo"] == "td3" and data["step"] == 60 and data["package_version"]
+    assert data["action_space"]["type"] == "Box" and data["observation_space"]["shape"] == [2]
+
+
+# -- crash consistency ------------------------------------------------------------------------
+class Crash(OSError):
+    pass
+
+
+def fail_on_second_commit(monkeypatch, target: str):
+    """Makes `target` (one step of RunFolder.commit) raise during the run's second commit."""
+    calls = {"commit": 0}
+    original_commit = RunFolder.commit
+
+    def commit(self, *args, **kwargs):
+        calls["commit"] += 1
+        return original_commit(self, *args, **kwargs)
+
+    monkeypatch.setattr(RunFolder, "commit", commit)
+    module, name = {
+        "state": (run_folder.torch, "save"),
+        "buffer": (run_folder.np, "savez"),
+        "model": (run_folder.agent_file, "save"),
+        "rename": (run_folder.os, "rename"),
+        "pointer": (run_folder, "write_file_atomically"),
+        "refresh": (RunFolder, "_clean_up"),
+    }[target]
+    original = getattr(module, name)
+
+    def failing(*args, **kwargs):
+        if calls["commit"] == 2:
+            if target == "pointer" and not str(args[0]).endswith("CHECKPOINT"):
+                return original(*args, **kwargs)
+            raise Crash(errno.ENOSPC, "No space left on device")
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, failing)
+
+
+@pytest.mark.parametrize("target", ["state", "buffer", "model", "rename", "pointer", "refresh"])
+def test_a_failed_save_resumes_exactly(target, tmp_path, monkeypatch):
+    whole = tiny_run("sac", tmp_path / "whole", 180, checkpoint_every=50)
+    with monkeypatch.context() as patch:
+        fail_on_second_commit(patch, target)
+        with pytest.raises(Crash):
+            tiny_run("sac", tmp_path / "part", 180, checkpoint_every=50)
+    part = tmp_path / "part"
+    expected = 100 if target == "refresh" else 50  # the pointer was replaced: the new checkpoint is committed
+    assert committed_step(part) == expected
+    tiny_run("sac", part, 180, checkpoint_every=50, resume=True)
+    assert curve(part) == curve(whole)
+    assert_same_weights(weights(part), weights(whole))
+    assert torch.load(part / "model.pt", weights_only=True)["step"] == 180
+    assert [p.name for p in (part / "checkpoints").iterdir()] == [(part / "CHECKPOINT").read_text()]
+
+
+def test_model_is_refreshed_from_the_committed_checkpoint(tmp_path, monkeypatch):
+    with monkeypatch.context() as patch:
+        fail_on_second_commit(patch, "refresh")
+        with pytest.raises(Crash):
+            tiny_run("sac", tmp_path / "r", 180, checkpoint_every=50)
+    run = tmp_path / "r"
+    assert torch.load(run / "model.pt", weights_only=True)["step"] == 50  # stale until the folder is opened
+    assert torch.load(run_folder.model_path(run), weights_only=True)["step"] == 100
+    RunFolder.open(run, resume=True, overwrite=False).close()
+    assert torch.load(run / "model.pt", weights_only=True)["step"] == 100
+
+
+def test_a_second_process_is_refused(tmp_path):
+    run = tiny_run("sac", tmp_path / "r", 60)
+    with RunFolder.open(run, resume=True, overwrite=False):
+        with pytest.raises(RunFolderBusy, match=str(os.getpid())):
+            tiny_run("sac", run, 120, resume=True)
+    tiny_run("sac", run, 120, resume=True)  # the lock is gone with its holder
+    assert [int(r["step"]) for r in curve(run)] == [60, 120]
+
+
+def test_resume_refuses_other_settings(tmp_path):
+    run = tiny_run("sac", tmp_path / "r", 60)
+    with pytest.raises(ValueError, match="eval_every"):
+        tiny_run("sac", run, 120, resume=True, eval_every=30)
+    with pytest.raises(ValueError, match="seed"):
+        train("sac", Reach1D, steps=120, seed=8, run_dir=run, config={"hidden_sizes": (32, 16), "batch_size": 16,
+              "learning_starts": 40}, eval_every=60, eval_steps=16, progress=False, resume=True)
+
+
+def test_evaluate_names_an_agent_of_another_algorithm(tmp_path):
+    run = tiny_run("ddqn", tmp_path / "r", 60)
+    with pytest.raises(ValueError, match="action space"):
+        evaluate(run / "model.pt", Reach1D, episodes=1)  # a discrete agent on continuous actions
+
+
+def test_agents_are_saved_for_checkpoint_selection(tmp_path):
+    run = tiny_run("sac", tmp_path / "r", 180, agent_every=60)
+    assert [step for step, _ in run_folder.saved_agents(run)] == [60, 120, 180]
+    assert_same_weights(load(run_folder.saved_agents(run)[-1][1]).nets.state_dict(), weights(run))
