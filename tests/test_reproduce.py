@@ -19,22 +19,9 @@ from drlurban.experiments.jobs import RunFailed, SettingsChanged, run_job
 from drlurban.experiments.local_runner import LocalRunner
 from drlurban.experiments.reproduce import make_runner, plan
 from drlurban.experiments.run_log import log_path
-from drlurban.experiments.results_table import (bootstrap_mean, curve_folders, failure_table, format_failures, format_table, load_runs,
-                                    success_table, wilson)
-
-
-def test_wilson_interval_against_known_values():
-    lo, hi = wilson(8, 10)
-    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
-    assert wilson(0, 50)[0] == 0.0 and wilson(0, 50)[1] == pytest.approx(0.0714, abs=1e-4)
-    assert wilson(50, 50)[1] == 1.0
-
-
-def test_bootstrap_over_seeds_brackets_the_mean_and_is_repeatable():
-    values = [0.5, 0.6, 0.7]
-    lo, hi = bootstrap_mean(values)
-    assert lo <= np.mean(values) <= hi and (lo, hi) == bootstrap_mean(values)
-    assert bootstrap_mean([0.4, 0.4]) == (0.4, 0.4)
+from drlurban.experiments.results_table import (curve_folders, failure_table, format_failures, format_table, load_runs,
+                                                 success_table)
+from drlurban.experiments.statistics import compare_with_published, two_level_interval, wilson
 
 
 def fake_run(tmp_path, algo, seed, checkpoints, scenario="dense", steps=None):
@@ -76,12 +63,41 @@ def test_success_table_never_pools_runs_of_different_budgets(tmp_path):
     assert goal.loc["SAC 100k", "share"] == 1.0 and goal.loc["SAC 40k", "share"] == 0.0
     assert goal.loc["SAC 100k", "seeds"] == 1 and goal.loc["SAC 100k", "paper"] == 0.58
     text = format_table(table)
-    assert "| checkpoint | SAC 40k ours [95% CI] | SAC 100k ours [95% CI] | SAC paper | TD3 ours [95% CI] | TD3 paper |" in text
-    assert "| goal | 0% [0%, 28%] | 100% [72%, 100%] | 58% | 0% [0%, 28%] | 0% |" in text
+    assert ("| checkpoint | SAC 40k last [95% CI] | vs paper | SAC 100k last [95% CI] | vs paper | SAC paper "
+            "| TD3 last [95% CI] | vs paper | TD3 paper |") in text
+    assert ("| goal | 0% [0%, 28%] | below | 100% [72%, 100%] | above | 58% | 0% [0%, 28%] | not distinguishable "
+            "| 0% |") in text
+    assert "these runs saved no other agent, so none was selected" in text
     assert "SAC: 1 seed(s) x 100k decisions" in text and "TD3: 1 seed(s) x 40k decisions" in text
     folders = curve_folders(load_runs(tmp_path))
     assert folders == {"SAC 40k": [tmp_path / "sac-dense-s1"], "SAC 100k": [tmp_path / "sac-dense-s0"],
                        "TD3": [tmp_path / "td3-dense-s0"]}
+
+
+def test_the_table_pools_seeds_at_two_levels_and_compares_each_share_with_the_paper(tmp_path):
+    for seed, reached in enumerate((17, 18, 18)):  # first exit: 34 %, 36 %, 36 % of 50
+        fake_run(tmp_path, "ddqn", seed, [2] * reached + [1] * (50 - reached))
+    first = success_table(load_runs(tmp_path)).set_index("checkpoint").loc["first_exit"]
+    seeds = [np.array([2] * k + [1] * (50 - k)) >= 2 for k in (17, 18, 18)]
+    assert (first.share, first.low, first.high) == two_level_interval(seeds)
+    assert first.low < 0.30 and first.high > 0.41  # not the seeds' 34 to 36 % alone
+    versus = compare_with_published(seeds, 0.52, 50)
+    assert first.vs_paper == versus.verdict == "below" and first.difference_high == versus.high < 0
+
+
+def test_a_run_with_a_selected_agent_shows_it_beside_its_last_agent(tmp_path):
+    for seed in (0, 1):
+        fake_run(tmp_path, "sac", seed, [5] * 8 + [1] * 2)  # the selected agent: goal 80 %
+        pd.DataFrame({"checkpoint": [5] * 3 + [1] * 7}).to_csv(tmp_path / f"sac-dense-s{seed}" / "last_episodes.csv",
+                                                              index=False)  # the last agent: 30 %
+    fake_run(tmp_path, "td3", 0, [1] * 10)  # no selection: its published agent is its last
+    table = success_table(load_runs(tmp_path))
+    goal = table[table.checkpoint == "goal"].set_index(["label", "agent"])
+    assert list(goal.index) == [("SAC", "selected"), ("SAC", "last"), ("TD3", "last")]
+    assert goal.loc[("SAC", "selected"), "share"] == 0.8 and goal.loc[("SAC", "last"), "share"] == 0.3
+    text = format_table(table)
+    assert "| SAC selected [95% CI] | vs paper | SAC last [95% CI] | vs paper | SAC paper |" in text
+    assert "selected: the agent chosen among those saved in the last half of training" in text
 
 
 def test_failure_table_counts_endings_and_collision_kinds_per_run(tmp_path):

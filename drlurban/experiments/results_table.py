@@ -1,9 +1,18 @@
-"""The success-rate table (the paper's Table I) from evaluation episodes, with 95 % intervals.
+"""The success-rate table (the paper's Table I) from test episodes, with 95 % intervals, and
+each share's comparison with the paper's.
 
-Within one run (one seed) the share of its evaluation episodes reaching a checkpoint gets a
-Wilson score interval. Across the seeds of an algorithm, the table reports the mean of the
-per-seed shares with a percentile bootstrap interval over seeds (10 000 resamples, seeded);
-with a single seed, that seed's Wilson interval.
+Within one run (one seed) the share of its test episodes reaching a checkpoint gets a Wilson
+score interval. Across the seeds of an algorithm, the table reports the mean of the per-seed
+shares with the two-level bootstrap interval of `drlurban.experiments.statistics` (seeds
+resampled, then episodes within each drawn seed; 10 000 resamples, seeded). Beside each share
+of dense traffic: "above", "below" or "not distinguishable" at 95 % from the paper's share
+(`statistics.compare_with_published`: a bootstrap of the difference, our two-level resample
+minus a resample of the paper's 50 trials).
+
+A run whose published agent was selected among its saved agents (`jobs.select_agent`) has two
+agents to report: the selected one (`episodes.csv`) and the last one (`last_episodes.csv`);
+the table gives both, as `agent` "selected" and "last". A run without a selection published
+its last agent, and shows as "last" only.
 """
 
 from __future__ import annotations
@@ -15,55 +24,41 @@ import numpy as np
 import pandas as pd
 
 from drlurban.experiments.paper import PAPER_TABLE
+from drlurban.experiments.statistics import compare_with_published, two_level_interval
 from drlurban.task.vocabulary import CHECKPOINTS, COLLISION_KINDS, TERMINATIONS
 
-Z95 = 1.959963984540054
-BOOTSTRAP_RESAMPLES = 10_000
-
-
-def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = successes / n
-    denominator = 1 + z**2 / n
-    centre = (p + z**2 / (2 * n)) / denominator
-    half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denominator
-    # With no success (or no failure) the bound is exactly 0 (or 1); rounding would leave 1e-17.
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == n else min(1.0, centre + half)
-    return (low, high)
-
-
-def bootstrap_mean(values, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> tuple[float, float]:
-    """Percentile bootstrap 95 % interval of the mean of `values`."""
-    values = np.asarray(values, dtype=float)
-    rng = np.random.default_rng(seed)
-    means = rng.choice(values, size=(resamples, len(values)), replace=True).mean(axis=1)
-    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+PAPER_TRIALS = 50  # the paper's Table I: 50 trials a cell, one trained model
+AGENTS = ("selected", "last")  # which agent of a run: the one chosen on validation, the one at the end of training
 
 
 def checkpoint_share(seeds: list[np.ndarray], k: int) -> tuple[float, float, float]:
     """The mean over seeds of the share of episodes reaching checkpoint k (1..5), each seed
-    an array of the checkpoint each episode reached, and its 95 % interval: the bootstrap
-    over seeds, or with one seed its Wilson interval."""
-    shares = [float(np.mean(c >= k)) for c in seeds]
-    if len(seeds) == 1:
-        lo, hi = wilson(int(np.sum(seeds[0] >= k)), len(seeds[0]))
-    else:
-        lo, hi = bootstrap_mean(shares)
-    return float(np.mean(shares)), lo, hi
+    an array of the checkpoint each episode reached, and its 95 % interval: the two-level
+    bootstrap over seeds and episodes, or with one seed its Wilson interval."""
+    return two_level_interval([np.asarray(c) >= k for c in seeds])
 
 
 def load_runs(results: Path) -> list[dict]:
-    """One entry per finished job: its summary, its folder and its per-episode checkpoints."""
+    """One entry per finished job: its summary, its folder and its per-episode checkpoints
+    (`checkpoints`: of the published agent; `last_checkpoints`: of the last agent, where the
+    published one was selected among saved agents, else None)."""
     runs = []
     for summary_path in sorted(Path(results).glob("*/summary.json")):
         summary = json.loads(summary_path.read_text())
         episodes = pd.read_csv(summary_path.parent / "episodes.csv")
+        last = summary_path.parent / "last_episodes.csv"
         runs.append({"summary": summary, "folder": summary_path.parent,
-                     "checkpoints": episodes["checkpoint"].to_numpy(dtype=int)})
+                     "checkpoints": episodes["checkpoint"].to_numpy(dtype=int),
+                     "last_checkpoints": pd.read_csv(last)["checkpoint"].to_numpy(dtype=int) if last.is_file() else None})
     return runs
+
+
+def agent_episodes(group: list[dict]) -> dict[str, list[np.ndarray]]:
+    """The per-seed checkpoints of a group of runs by agent: "selected" and "last" where
+    every run has both, else "last" alone (the published episodes are then the last agent's)."""
+    if all(run["last_checkpoints"] is not None for run in group):
+        return {"selected": [run["checkpoints"] for run in group], "last": [run["last_checkpoints"] for run in group]}
+    return {"last": [run["checkpoints"] if run["last_checkpoints"] is None else run["last_checkpoints"] for run in group]}
 
 
 def _groups(runs: list[dict], scenario: str) -> dict[str, list[dict]]:
@@ -91,57 +86,85 @@ def _decisions(steps) -> str:
 
 
 def success_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
-    """Rows: checkpoints; per algorithm and training budget: mean share, interval bounds,
-    seeds, episodes, decisions (the budget; None where a summary does not say). Runs of
-    one algorithm trained for different budgets are never pooled: each budget gets its own
-    `label` ("SAC 40k", "SAC 100k"); an algorithm with a single budget is labelled by its
-    name alone. `paper`: the paper's Table I, which is of dense traffic only (NaN for the
-    empty roundabout, of which the paper gives learning curves alone)."""
+    """Rows: checkpoints; per algorithm, training budget and agent ("selected", "last"): mean
+    share, interval bounds, seeds, episodes, decisions (the budget; None where a summary does
+    not say). Runs of one algorithm trained for different budgets are never pooled: each
+    budget gets its own `label` ("SAC 40k", "SAC 100k"); an algorithm with a single budget is
+    labelled by its name alone. `paper`: the paper's Table I, which is of dense traffic only
+    (NaN for the empty roundabout, of which the paper gives learning curves alone); where it
+    is given, `vs_paper` ("above", "below", "not distinguishable" at 95 %) and the interval of
+    ours minus the paper's (`difference_low`, `difference_high`)."""
     rows = []
     for label, group in _groups(runs, scenario).items():
         job = group[0]["summary"]["job"]
-        algo, seeds = job["algo"].upper(), [run["checkpoints"] for run in group]
-        for k, name in enumerate(CHECKPOINTS, start=1):
-            share, lo, hi = checkpoint_share(seeds, k)
-            rows.append({
-                "algo": algo, "label": label, "decisions": job.get("steps"), "checkpoint": name, "share": share,
-                "low": lo, "high": hi, "seeds": len(seeds), "episodes": int(sum(len(c) for c in seeds)),
-                "paper": PAPER_TABLE.get(algo, {}).get(name, np.nan) / 100.0 if scenario == "dense" else np.nan,
-            })
+        algo = job["algo"].upper()
+        for agent, seeds in agent_episodes(group).items():
+            for k, name in enumerate(CHECKPOINTS, start=1):
+                share, lo, hi = checkpoint_share(seeds, k)
+                paper = PAPER_TABLE.get(algo, {}).get(name, np.nan) / 100.0 if scenario == "dense" else np.nan
+                row = {"algo": algo, "label": label, "agent": agent, "decisions": job.get("steps"), "checkpoint": name,
+                       "share": share, "low": lo, "high": hi, "seeds": len(seeds),
+                       "episodes": int(sum(len(c) for c in seeds)), "paper": paper,
+                       "vs_paper": None, "difference_low": np.nan, "difference_high": np.nan}
+                if not np.isnan(paper):
+                    versus = compare_with_published([c >= k for c in seeds], paper, PAPER_TRIALS)
+                    row.update(vs_paper=versus.verdict, difference_low=versus.low, difference_high=versus.high)
+                rows.append(row)
     return pd.DataFrame(rows)
 
 
 def format_table(table: pd.DataFrame) -> str:
-    """Markdown: one row per checkpoint; per algorithm and budget "ours [95 % interval]",
-    followed by the paper's column after the algorithm's last budget (no paper columns for
-    a table without the paper's numbers, as the empty roundabout's)."""
+    """Markdown: one row per checkpoint; per algorithm, budget and agent "ours [95 % interval]"
+    and, where the paper gives the share, how ours compares with it; the paper's column after
+    the algorithm's last budget (no paper columns for a table without the paper's numbers, as
+    the empty roundabout's)."""
     if table.empty:
         return "(no finished runs)"
-    labels = list(dict.fromkeys(table["label"]))
-    algo_of = {label: table[table.label == label].algo.iloc[0] for label in labels}
+    keys = list(dict.fromkeys(zip(table["label"], table["agent"])))
+    algo_of = {label: table[table.label == label].algo.iloc[0] for label, _ in keys}
     with_paper = bool(table["paper"].notna().any())
-    columns = []  # (header, label, is the paper's)
-    for i, label in enumerate(labels):
-        columns.append((f"{label} ours [95% CI]", label, False))
-        if with_paper and (i + 1 == len(labels) or algo_of[labels[i + 1]] != algo_of[label]):
-            columns.append((f"{algo_of[label]} paper", label, True))
+    columns = []  # (header, (label, agent), what: "ours", "versus" or "paper")
+    for i, (label, agent) in enumerate(keys):
+        columns.append((f"{label} {agent} [95% CI]", (label, agent), "ours"))
+        if with_paper:
+            columns.append(("vs paper", (label, agent), "versus"))
+            if i + 1 == len(keys) or algo_of[keys[i + 1][0]] != algo_of[label]:
+                columns.append((f"{algo_of[label]} paper", (label, agent), "paper"))
     lines = ["| checkpoint | " + " | ".join(c[0] for c in columns) + " |", "|" + "---|" * (1 + len(columns))]
     for name in CHECKPOINTS:
         cells = []
-        for _, label, paper in columns:
-            row = table[(table.label == label) & (table.checkpoint == name)].iloc[0]
-            if paper:
+        for _, (label, agent), what in columns:
+            row = table[(table.label == label) & (table.agent == agent) & (table.checkpoint == name)].iloc[0]
+            if what == "paper":
                 cells.append("n/a" if np.isnan(row.paper) else f"{row.paper:.0%}")
+            elif what == "versus":
+                cells.append("n/a" if row.vs_paper is None else row.vs_paper)
             else:
                 cells.append(f"{row.share:.0%} [{row.low:.0%}, {row.high:.0%}]")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     runs = []
-    for label in labels:
+    for label in dict.fromkeys(label for label, _ in keys):
         row = table[table.label == label].iloc[0]
         budget = "" if pd.isna(row.decisions) else f" x {_decisions(int(row.decisions))} decisions"
         runs.append(f"{row.algo}: {int(row.seeds)} seed(s){budget}")
-    lines.append(f"\nRuns: {'; '.join(runs)}; 50 evaluation episodes per seed unless stated.")
+    lines.append(f"\nRuns: {'; '.join(runs)}; 50 test episodes per seed unless stated. " + NOTES["intervals"])
+    if with_paper:
+        lines.append(NOTES["versus"])
+    lines.append(NOTES["selected"] if "selected" in set(table["agent"]) else NOTES["last_only"])
     return "\n".join(lines)
+
+
+NOTES = {
+    "intervals": ("Intervals: 95 %, a two-level bootstrap over seeds and then episodes within each seed "
+                  "(one seed: Wilson)."),
+    "versus": (f"vs paper: ours above, below or not distinguishable from the paper's share at 95 % (a bootstrap of "
+               f"the difference: our two-level resample minus a resample of the paper's {PAPER_TRIALS} trials; "
+               "the paper's one model carries no spread between seeds)."),
+    "selected": ("selected: the agent chosen among those saved in the last half of training by its validation "
+                 "episodes (the README's rule); last: the agent at the end of training."),
+    "last_only": ("last: the agent at the end of training; these runs saved no other agent, so none was "
+                  "selected."),
+}
 
 
 def failure_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
