@@ -439,7 +439,7 @@ def test_train_env_overrides_reach_the_run_and_its_evaluation(tmp_path):
     env_kwargs = json.loads((run / "config.json").read_text())["env_kwargs"]
     assert env_kwargs["config"] == {"discrete_steering": [-0.3, -0.15, 0, 0.15, 0.3], "reward": {"speed_limit": 6}}
     assert load(run).action_space.n == 15
-    with pytest.raises(ValueError, match="unknown config key 'frameskip'"):
+    with pytest.raises(SystemExit, match="unknown config key 'frameskip'"):  # one line, exit status 2
         main(["train", "--algo", "ddqn", "--scenario", "empty", "--observation", "kinematic", "--steps", "10",
               "--run-dir", str(tmp_path / "bad"), "--no-progress", "--env", "frameskip=1"])
 

@@ -20,6 +20,7 @@ import ast
 import json
 from pathlib import Path
 
+from drlurban.sim.checks import non_negative_int, positive_int
 from drlurban.task.vocabulary import ALGORITHMS, ENV_ID, SCENARIOS, env_kwargs_for
 
 
@@ -59,12 +60,12 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--scenario", choices=SCENARIOS, default="dense")
     p.add_argument("--observation", choices=("latent", "kinematic", "front"), default=None,
                    help="default: latent (front for ddpg)")
-    p.add_argument("--steps", type=int, default=100_000, help="env steps in total")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=positive_int, default=100_000, help="env steps in total")
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--run-dir", default=None, help="default: runs/<algo>-<scenario>-s<seed>")
-    p.add_argument("--eval-every", type=int, default=5000)
-    p.add_argument("--eval-steps", type=int, default=1000)
-    p.add_argument("--checkpoint-every", type=int, default=None, help="default: --eval-every")
+    p.add_argument("--eval-every", type=positive_int, default=5000, help="env steps between evaluations")
+    p.add_argument("--eval-steps", type=positive_int, default=1000, help="env steps of whole episodes, at least, per evaluation")
+    p.add_argument("--checkpoint-every", type=positive_int, default=None, help="default: --eval-every")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override an agent config field (repeatable), e.g. --set exploration=uniform")
     p.add_argument("--env", dest="env_overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -75,7 +76,7 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     mode.add_argument("--overwrite", action="store_true", help="delete an existing --run-dir first")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads (default: torch's choice)")
     p.set_defaults(func=run_train)
     return p
 
@@ -83,7 +84,7 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
 def run_train(args: argparse.Namespace) -> Path:
     from drlurban.agents.loop import train
 
-    if args.threads:
+    if args.threads is not None:
         import torch
 
         torch.set_num_threads(args.threads)
@@ -110,8 +111,8 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("agent", help="a run directory or a model.pt")
     p.add_argument("--scenario", choices=SCENARIOS, default=None, help="default: the run's")
     p.add_argument("--observation", choices=("latent", "kinematic", "front"), default=None, help="default: the run's")
-    p.add_argument("--episodes", type=int, default=50)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episodes", type=positive_int, default=50)
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--csv", default=None, help="write one row an episode here")
     p.add_argument("--json", default=None, help="write the summary here")
     p.add_argument("--device", default="cpu")
@@ -123,6 +124,8 @@ def run_evaluate(args: argparse.Namespace) -> dict:
     from drlurban.agents.loop import evaluate, load
 
     agent_path = Path(args.agent)
+    if not agent_path.exists():
+        raise FileNotFoundError(f"agent {args.agent!r}: no run directory or model.pt there")
     run_dir = agent_path if agent_path.is_dir() else agent_path.parent
     settings_path = run_dir / "config.json"
     env_kwargs = dict(json.loads(settings_path.read_text()).get("env_kwargs", {})) if settings_path.exists() else {}

@@ -42,6 +42,7 @@ import pandas as pd
 
 from drlurban.experiments.jobs import Job, SettingsChanged
 from drlurban.experiments.reproduce import add_backend_arguments, make_runner
+from drlurban.sim.checks import positive_int
 from drlurban.task.vocabulary import CHECKPOINTS, COLLISION_KINDS, TERMINATIONS
 
 DEFAULT_STEPS = 20_000
@@ -203,8 +204,8 @@ def write_summary(results: Path = RESULTS) -> pd.DataFrame:
 # -- command line -----------------------------------------------------------------------
 def add_parsers(commands) -> None:
     p = commands.add_parser("ablate", help="train and evaluate the ablations, then print their summary")
-    p.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"decisions per run (default {DEFAULT_STEPS:,})")
-    p.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, help=f"seeds per variant (default {DEFAULT_SEEDS})")
+    p.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS, help=f"decisions per run (default {DEFAULT_STEPS:,})")
+    p.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS, help=f"seeds per variant (default {DEFAULT_SEEDS})")
     p.add_argument("--only", default=None, help="comma-separated comparisons, variants (e.g. sac-k1) or job names")
     add_backend_arguments(p)
     p.add_argument("--results", type=Path, default=RESULTS, help=f"default {RESULTS}")
@@ -217,9 +218,6 @@ def add_parsers(commands) -> None:
 
 
 def _ablate(args) -> int:
-    for flag, value in (("--steps", args.steps), ("--seeds", args.seeds), ("--workers", args.workers)):
-        if value < 1:
-            raise SystemExit(f"{flag} must be a positive integer, got {value}")
     runner = make_runner(args.backend, args.workers, args.address)
     try:
         jobs = plan(args.steps, args.seeds, args.only)

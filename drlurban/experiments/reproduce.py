@@ -27,6 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from drlurban.experiments.jobs import EVALUATION_EPISODES, Job, SettingsChanged
+from drlurban.sim.checks import positive_int
 from drlurban.experiments.local_runner import LocalRunner
 
 
@@ -68,8 +69,8 @@ def make_runner(backend: str = "local", workers: int = 2, address: str | None = 
 def add_parsers(commands) -> None:
     p = commands.add_parser("reproduce", help="train and evaluate the paper's agents, then print the table")
     p.add_argument("--quick", action="store_true", help="tiny budgets: the whole pipeline in minutes")
-    p.add_argument("--seeds", type=int, default=3, help="seeds per algorithm on dense traffic (default 3)")
-    p.add_argument("--steps", type=int, default=None, help="decisions per run instead of the plan's (200k; 2k with --quick)")
+    p.add_argument("--seeds", type=positive_int, default=3, help="seeds per algorithm on dense traffic (default 3)")
+    p.add_argument("--steps", type=positive_int, default=None, help="decisions per run instead of the plan's (200k; 2k with --quick)")
     p.add_argument("--only", default=None, help="comma-separated job names or algorithms to run (default: all)")
     add_backend_arguments(p)
     p.add_argument("--results", type=Path, default=None, help="default data/results (runs/quick-results with --quick)")
@@ -88,7 +89,7 @@ def add_backend_arguments(p) -> None:
     """--backend, --workers and --address, shared by `reproduce` and `ablate`."""
     p.add_argument("--backend", default="local", choices=BACKENDS,
                    help="local: processes on this machine (default); ray: Ray tasks on a cluster (pip install -e .[ray])")
-    p.add_argument("--workers", type=int, default=2,
+    p.add_argument("--workers", type=positive_int, default=2,
                    help="runs at a time on this machine (default 2): local processes, or the CPUs of the Ray instance "
                         "started for the sweep when no --address is given")
     p.add_argument("--address", default=None,
@@ -100,8 +101,6 @@ def _reproduce(args) -> int:
     runner = make_runner(args.backend, args.workers, args.address)
     jobs = plan(quick=args.quick, seeds=args.seeds)
     if args.steps is not None:
-        if args.steps < 1:
-            raise SystemExit(f"--steps must be a positive number of decisions, got {args.steps}")
         jobs = [replace(job, steps=args.steps) for job in jobs]
     if args.only:
         wanted = {w.strip() for w in args.only.split(",")}

@@ -13,7 +13,9 @@ accelerated implementation can stand in for the stock one without changing this 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import functools
+import math
+from dataclasses import dataclass, fields
 from types import SimpleNamespace
 
 import numpy as np
@@ -21,6 +23,8 @@ from highway_env.envs.roundabout_env import RoundaboutEnv
 from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
+
+from drlurban.sim.checks import Rule, check_table, integer, number, sequence
 
 #: The ego's actuator limits: acceleration in [-3, 3] m/s^2, front-wheel angle in
 #: [-0.3, 0.3] rad (the task maps its actions onto these).
@@ -123,7 +127,8 @@ def _placement_lanes(network: RoadNetwork) -> list[tuple[str, str, int]]:
 
 @dataclass
 class TrafficConfig:
-    """The traffic of a scenario (see `Traffic`)."""
+    """The traffic of a scenario (see `Traffic`); every field is checked at construction
+    (`traffic_rules`: the error names "traffic.<field>", the value and what is accepted)."""
 
     initial_vehicles: int = 0
     spawn_rate: float = 0.0  # new vehicles per second on each approach
@@ -134,6 +139,44 @@ class TrafficConfig:
     placement_radius: float = 70.0  # initial vehicles lie within this of the centre [m]
     despawn_distance: float = 95.0  # vehicles farther than this from the centre leave [m]
     deadlock_time: float = 3.0  # a car stopped this long is checked for a deadlock [s]
+
+    def __post_init__(self) -> None:
+        check_table(traffic_rules(), {f.name: getattr(self, f.name) for f in fields(self)}, "traffic")
+        low, high = self.speed_range
+        if low > high:
+            raise ValueError(f"traffic.speed_range must be (low, high) with low <= high, got {self.speed_range!r}")
+        if self.spawn_distance >= self.despawn_distance:
+            raise ValueError(f"traffic.spawn_distance must be below traffic.despawn_distance ({self.despawn_distance!r}: "
+                             f"new vehicles would leave at once), got {self.spawn_distance!r}")
+
+
+#: Most initial vehicles asked for: far more than fit on the lanes near the centre (each is
+#: tried 20 times, so that a larger number would only make every reset slower).
+MAX_INITIAL_VEHICLES = 100
+
+
+@functools.cache
+def traffic_rules() -> dict[str, Rule]:
+    """What each `TrafficConfig` field accepts. New vehicles appear on the straight part of
+    an entry road (`spawn_distance` from the centre) and the initial ones on lanes that come
+    within `placement_radius` of it: both ranges come from the road's geometry (to 0.1 m)."""
+    network = build_network()
+    straight = network.get_lane(ENTRIES["south"][0])
+    near = float(np.linalg.norm(straight.position(straight.length, 0)))
+    innermost = min(min(np.linalg.norm(lane.position(0, 0)), np.linalg.norm(lane.position(lane.length, 0)))
+                    for lane in (network.get_lane(index) for index in _placement_lanes(network)))
+    return {
+        "initial_vehicles": integer(0, MAX_INITIAL_VEHICLES),
+        "spawn_rate": number(0, unit="vehicles/s per approach"),
+        "speed_range": sequence(number(0, TrafficVehicle.MAX_SPEED), f"finite numbers (m/s) in [0, {TrafficVehicle.MAX_SPEED}]",
+                                length=2),
+        "spawn_distance": number(math.ceil(near * 10) / 10, math.floor((near + straight.length) * 10) / 10, unit="m"),
+        "clearance": number(0, unit="m"),
+        "ego_clearance": number(0, unit="m"),
+        "placement_radius": number(math.ceil(innermost * 10) / 10, unit="m"),
+        "despawn_distance": number(0, low_open=True, unit="m"),
+        "deadlock_time": number(0, low_open=True, unit="s"),
+    }
 
 
 class Traffic:

@@ -39,6 +39,8 @@ vehicles within 50 m of the centre).
 from __future__ import annotations
 
 import copy
+import functools
+import math
 from dataclasses import fields, replace
 
 import gymnasium as gym
@@ -46,13 +48,14 @@ import numpy as np
 from gymnasium import spaces
 
 from drlurban.sim import scene
+from drlurban.sim.checks import Rule, check_table, choice, flag, integer, mapping, number, optional, sequence
 from drlurban.sim.scene import ACCELERATION_RANGE, STEERING_RANGE
 from drlurban.sim.fast import FAST
 from drlurban.task.observations import accepted as accepted_observations
 from drlurban.task.observations import make_observation, render_scene
-from drlurban.task.reward import OFF_ROUTE_SHAPES, default_reward_config, reward_terms
+from drlurban.task.reward import check_reward_config, default_reward_config, reward_terms
 from drlurban.sim.roadmap import RoadMap
-from drlurban.task.route import Route
+from drlurban.task.route import ROUTE_LANES, Route
 from drlurban.task.vocabulary import CHECKPOINTS, COLLISION_KINDS, TERMINATIONS
 
 ACTION_TYPES = ("continuous", "discrete")
@@ -93,37 +96,75 @@ def default_config() -> dict:
     }
 
 
-def merge_config(base: dict, overrides: dict | None, where: str = "config") -> dict:
-    """`base` updated by `overrides`, nested dicts merged; unknown keys raise ValueError."""
+def merge_config(base: dict, overrides: dict | None, where: str = "") -> dict:
+    """`base` updated by `overrides`, nested dicts merged. An unknown key raises ValueError
+    naming it with its dotted path ("reward.speed") and the accepted ones, and so does a value
+    that is not a dict where `base` holds a dict of settings."""
+    if overrides is not None and not isinstance(overrides, dict):
+        raise ValueError(f"{where or 'config'} must be a dict of settings, got {overrides!r}")
     merged = copy.deepcopy(base)
     for key, value in (overrides or {}).items():
+        name = f"{where}.{key}" if where else str(key)
         if key not in merged:
-            raise ValueError(f"unknown {where} key {key!r}; accepted: {sorted(merged)}")
-        if isinstance(merged[key], dict) and merged[key] and isinstance(value, dict):
-            merged[key] = merge_config(merged[key], value, f"{where}[{key!r}]")
+            raise ValueError(f"unknown config key {name!r}; accepted: {sorted(merged)}")
+        if isinstance(merged[key], dict) and merged[key]:
+            merged[key] = merge_config(merged[key], value, name)
         else:
             merged[key] = copy.deepcopy(value)
     return merged
 
 
+#: Largest simulation frequency [Hz]: 1 ms ticks (the paper's CARLA ticks at 10 Hz).
+MAX_SIMULATION_FREQUENCY = 1000
+
+
+@functools.cache
+def _lanes_of_the_ends() -> tuple[float, float, float]:
+    """(length of the south approach's straight lane, where the west exit's straight road
+    starts from the centre, its length) [m]."""
+    network = scene.build_network()
+    exit_road = network.get_lane(ROUTE_LANES[-1])
+    return (network.get_lane(scene.ENTRIES["south"][0]).length, abs(float(exit_road.position(0, 0)[0])), exit_road.length)
+
+
+def config_rules() -> dict[str, Rule]:
+    """What each setting of `default_config()` accepts (its nested dicts: `REWARD_RULES` in
+    drlurban.task.reward, `traffic_rules` in drlurban.sim.scene, and the observation type's
+    own settings). The ego starts on the south approach's straight lane and the goal lies on
+    the west exit's straight road (measured from the centre, as `Route` does): their ranges
+    are those lanes, to 0.1 m."""
+    start_length, exit_start, exit_length = _lanes_of_the_ends()
+    return {
+        "scenario": choice(SCENARIOS),
+        "action_type": choice(ACTION_TYPES),
+        "discrete_acceleration": sequence(number(-ACCELERATION_RANGE, ACCELERATION_RANGE),
+                                          f"finite numbers (m/s^2) in [-{ACCELERATION_RANGE}, {ACCELERATION_RANGE}]", distinct=True),
+        "discrete_steering": sequence(number(-STEERING_RANGE, STEERING_RANGE),
+                                      f"finite numbers (rad) in [-{STEERING_RANGE}, {STEERING_RANGE}]", distinct=True),
+        "observation": choice(accepted_observations()),
+        "frame_skip": integer(1),
+        "simulation_frequency": number(1, MAX_SIMULATION_FREQUENCY, unit="Hz"),
+        "max_steps": integer(1),
+        "fast_sim": flag(),
+        "start_longitudinal": number(0, math.floor(start_length * 10) / 10, unit="m along the south approach"),
+        "initial_speed": number(0, scene.EgoVehicle.MAX_SPEED, unit="m/s"),
+        "goal_distance": number(math.ceil(exit_start * 10) / 10, math.floor((exit_start + exit_length) * 10) / 10,
+                                unit="m from the centre along the west exit road"),
+        "checkpoint_tolerance": number(0, low_open=True, unit="m"),
+        "route_deviation_limit": optional(number(0, low_open=True, unit="m"), "never"),
+        "reward": mapping("reward settings"),
+        "traffic": mapping("drlurban.sim.scene.TrafficConfig fields"),
+        "observation_config": optional(mapping("the observation's settings"), "its defaults"),
+    }
+
+
 def discrete_action_grid(acceleration, steering) -> tuple[tuple[float, float], ...]:
     """(acceleration, steering) of each discrete action: the grid of the two value lists,
     index = len(steering) i + j. Each list: distinct numbers inside the continuous box."""
-    grid = []
-    for name, values, limit in (("discrete_acceleration", acceleration, ACCELERATION_RANGE),
-                                ("discrete_steering", steering, STEERING_RANGE)):
-        ok = isinstance(values, (list, tuple)) and len(values) > 0 and all(
-            isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-            and np.isfinite(v) and abs(v) <= limit for v in values)
-        if not ok or len(set(float(v) for v in values)) != len(values):
-            raise ValueError(f"{name} must be a non-empty list of distinct numbers in [-{limit}, {limit}], got {values!r}")
-        grid.append([float(v) for v in values])
+    rules = config_rules()
+    grid = [[float(v) for v in rules[name].check(name, values)]
+            for name, values in (("discrete_acceleration", acceleration), ("discrete_steering", steering))]
     return tuple((a, s) for a in grid[0] for s in grid[1])
-
-
-def _check_choice(name: str, value, accepted) -> None:
-    if value not in accepted:
-        raise ValueError(f"unknown {name} {value!r}; accepted: {sorted(accepted)}")
 
 
 def classify_collision(relative_position, relative_heading: float) -> str:
@@ -161,7 +202,7 @@ class RoundaboutTask(gym.Env):
         self.config.update({k: v for k, v in keywords.items() if v is not None})
         self._validate()
         if render_mode is not None:
-            _check_choice("render_mode", render_mode, self.metadata["render_modes"])
+            choice(self.metadata["render_modes"]).check("render_mode", render_mode)
         self.render_mode = render_mode
 
         self.sim = self._simulation()
@@ -173,7 +214,7 @@ class RoundaboutTask(gym.Env):
             goal_distance=self.config["goal_distance"],
             checkpoint_tolerance=self.config["checkpoint_tolerance"],
         )
-        self.traffic_config = replace(SCENARIOS[self.config["scenario"]], **self.config["traffic"])
+        self.traffic_config = replace(SCENARIOS[self.config["scenario"]], **self.config["traffic"])  # checks its fields
         self.dt = 1.0 / self.config["simulation_frequency"]
         if self.config["action_type"] == "continuous":
             self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -186,24 +227,17 @@ class RoundaboutTask(gym.Env):
 
     # -- configuration --------------------------------------------------------------
     def _validate(self) -> None:
+        """Every setting by its rule (`config_rules`); the error names it ("reward.speed_limit"),
+        the value and what is accepted."""
         c = self.config
-        _check_choice("scenario", c["scenario"], SCENARIOS)
-        _check_choice("action_type", c["action_type"], ACTION_TYPES)
-        #: (acceleration [m/s^2], steering [rad]) of each discrete action, by index
-        self.discrete_actions = discrete_action_grid(c["discrete_acceleration"], c["discrete_steering"])
-        _check_choice("observation", c["observation"], accepted_observations())
-        _check_choice("off_route_shape", c["reward"]["off_route_shape"], OFF_ROUTE_SHAPES)
-        limit = c["reward"]["speed_limit"]
-        if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float)) or limit <= 0):
-            raise ValueError(f"reward speed_limit must be a positive speed [m/s] or None (no fold), got {limit!r}")
-        if not isinstance(c["frame_skip"], (int, np.integer)) or c["frame_skip"] < 1:
-            raise ValueError(f"frame_skip must be a positive integer, got {c['frame_skip']!r}")
-        if not isinstance(c["max_steps"], (int, np.integer)) or c["max_steps"] < 1:
-            raise ValueError(f"max_steps must be a positive integer, got {c['max_steps']!r}")
+        check_table(config_rules(), c)
+        check_reward_config(c["reward"])
         known = {f.name for f in fields(scene.TrafficConfig)}
         for key in c["traffic"]:
             if key not in known:
                 raise ValueError(f"unknown traffic key {key!r}; accepted: {sorted(known)}")
+        #: (acceleration [m/s^2], steering [rad]) of each discrete action, by index
+        self.discrete_actions = discrete_action_grid(c["discrete_acceleration"], c["discrete_steering"])
 
     def _simulation(self) -> scene.Simulation:
         return FAST if self.config["fast_sim"] else scene.STOCK

@@ -5,6 +5,8 @@ Computed every simulation tick; with frame skip k the env sums the k ticks of a 
 
 from __future__ import annotations
 
+from drlurban.sim.checks import Rule, check_table, choice, number, optional
+
 OFF_ROUTE_SHAPES = ("discrete", "linear", "quadratic")
 
 
@@ -18,6 +20,23 @@ def default_reward_config() -> dict:
         "steering_weight": 0.5,  # r_alpha = -weight * alpha^2
         "constant": -0.1,  # c, the cost of time (standing still is not free)
     }
+
+
+#: What each reward setting accepts (a rule per key of `default_reward_config`).
+REWARD_RULES: dict[str, Rule] = {
+    "speed_limit": optional(number(0, low_open=True, unit="m/s"), "no fold"),
+    "collision": number(),
+    "off_route": number(),
+    "off_route_distance": number(0, low_open=True, unit="m"),
+    "off_route_shape": choice(OFF_ROUTE_SHAPES),
+    "steering_weight": number(0),  # a penalty: r_alpha <= 0
+    "constant": number(),
+}
+
+
+def check_reward_config(config: dict, where: str = "reward") -> None:
+    """ValueError naming the first setting of `config` that its rule refuses ("reward.speed_limit")."""
+    check_table(REWARD_RULES, config, where)
 
 
 def reward_terms(

@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import shlex
 import sys
 from pathlib import Path
 
+from drlurban.sim.checks import finite_non_negative_float, finite_positive_float, non_negative_int, positive_int
+
 
 def add_parsers(commands) -> None:
     p = commands.add_parser("collect-birdview", help="drive a noisy scripted car and save bird-views for the VAE")
-    p.add_argument("--n", type=int, default=50_000, help="number of images (default 50000, the paper's)")
+    p.add_argument("--n", type=positive_int, default=50_000, help="number of images (default 50000, the paper's)")
     p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--scenarios", default="dense,empty", help="comma-separated, used in turn (default dense,empty)")
-    p.add_argument("--noise", type=float, default=0.3, help="std of the driver's action noise (default 0.3)")
-    p.add_argument("--birdview", type=json.loads, default=None, metavar="JSON",
+    p.add_argument("--noise", type=finite_non_negative_float, default=0.3, help="std of the driver's action noise (default 0.3)")
+    p.add_argument("--birdview", type=json_object, default=None, metavar="JSON",
                    help='bird-view settings as JSON, e.g. \'{"velocity_horizon": 1.0}\' (default: the paper\'s)')
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
     p.set_defaults(func=_collect)
@@ -23,14 +26,25 @@ def add_parsers(commands) -> None:
     p = commands.add_parser("train-vae", help="pretrain the VAE on a bird-view dataset")
     p.add_argument("--data", type=Path, required=True, help="dataset folder (from collect-birdview)")
     p.add_argument("--out", type=Path, required=True, help="run folder (log.csv, checkpoint.pt, vae.pt)")
-    p.add_argument("--epochs", type=int, default=100, help="default 100, the paper's")
-    p.add_argument("--batch-size", type=int, default=128)
-    p.add_argument("--lr", type=float, default=1e-4, help="Adam's learning rate (default 1e-4, the paper's)")
-    p.add_argument("--max-images", type=int, default=None, help="use only the first N images")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=positive_int, default=100, help="default 100, the paper's")
+    p.add_argument("--batch-size", type=positive_int, default=128)
+    p.add_argument("--lr", type=finite_positive_float, default=1e-4, help="Adam's learning rate (default 1e-4, the paper's)")
+    p.add_argument("--max-images", type=positive_int, default=None, help="use only the first N images")
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.set_defaults(func=_train)
+
+
+def json_object(text: str) -> dict:
+    """An argparse type: a JSON object ({"velocity_horizon": 1.0})."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"must be a JSON object such as '{{\"velocity_horizon\": 1.0}}', got {text!r} ({error})")
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object such as '{{\"velocity_horizon\": 1.0}}', got {text!r}")
+    return value
 
 
 def _command() -> str:
@@ -40,14 +54,16 @@ def _command() -> str:
 def _collect(args) -> int:
     from drlurban.vae.dataset import collect
 
-    if args.n < 1:
-        raise SystemExit(f"--n must be a positive number of images, got {args.n}")
+    scenarios = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
+    for name in scenarios or ("",):
+        if name not in ("dense", "empty"):
+            raise ValueError(f"--scenarios: unknown scenario {name!r} in {args.scenarios!r}; accepted: 'dense', 'empty', comma-separated")
     try:
         meta = collect(
             args.out,
             n=args.n,
             seed=args.seed,
-            scenarios=tuple(s.strip() for s in args.scenarios.split(",") if s.strip()),
+            scenarios=scenarios,
             noise=args.noise,
             birdview=args.birdview,
             overwrite=args.overwrite,

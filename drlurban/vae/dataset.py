@@ -15,6 +15,8 @@ from __future__ import annotations
 import json
 import shutil
 import time
+import zipfile
+import zlib
 from pathlib import Path
 
 import gymnasium as gym
@@ -124,11 +126,21 @@ def load(folder: Path, limit: int | None = None) -> np.ndarray:
     meta_path = folder / META
     if not meta_path.is_file():
         raise ValueError(f"{folder} is not a bird-view dataset (no {META}); make one with `python -m drlurban collect-birdview`")
-    meta = json.loads(meta_path.read_text())
+    try:
+        meta = json.loads(meta_path.read_text())
+        shards = list(meta["shards"])
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{meta_path} is not a bird-view dataset's description ({type(error).__name__}: {error})") from error
     parts, total = [], 0
-    for name in meta["shards"]:
-        with np.load(folder / name) as shard:
-            images = shard["images"]
+    for name in shards:
+        path = folder / name
+        if not path.is_file():
+            raise FileNotFoundError(f"{path} is missing: {meta_path} lists it as a shard")
+        try:
+            with np.load(path, allow_pickle=False) as shard:
+                images = shard["images"]
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as error:
+            raise ValueError(f"{path} is not a readable bird-view shard ({type(error).__name__}: {error})") from error
         if images.dtype != np.uint8 or images.shape[1:] != (64, 64, 3):
             raise ValueError(f"{folder / name} holds {images.dtype} {images.shape[1:]} images, expected uint8 (64, 64, 3)")
         parts.append(images)
