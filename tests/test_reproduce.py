@@ -15,7 +15,8 @@ import pytest
 from sweeps import KillAtFirstCheckpoint, assert_same_results, tiny_job
 
 from drlurban.__main__ import main
-from drlurban.experiments.jobs import RunFailed, SettingsChanged, run_job
+from drlurban.agents.run_folder import committed_step
+from drlurban.experiments.jobs import Job, RunFailed, SettingsChanged, candidates, published, run_job, select_agent
 from drlurban.experiments.local_runner import LocalRunner
 from drlurban.experiments.reproduce import make_runner, plan
 from drlurban.experiments.run_log import log_path
@@ -116,6 +117,49 @@ def test_failure_table_counts_endings_and_collision_kinds_per_run(tmp_path):
     assert format_failures(failures.reset_index()).splitlines()[2].startswith("| SAC s0 | 2 | 0 | 0 | 0 | 1 |")
 
 
+def reach(*shares) -> dict:
+    return dict(zip(("entrance", "first_exit", "second_exit", "desired_exit", "goal"), shares))
+
+
+def test_the_selection_takes_the_best_goal_share_then_the_checkpoints_before_it_then_the_later_agent():
+    scores = {20: reach(0.9, 0.8, 0.6, 0.4, 0.40), 40: reach(1.0, 0.9, 0.7, 0.5, 0.40),  # tie at the goal: 40 passes more
+              60: reach(1.0, 0.9, 0.7, 0.5, 0.40), 80: reach(1.0, 1.0, 1.0, 1.0, 0.38)}  # 60 ties 40 everywhere: the later
+    pool = [(step, Path(f"step-{step}.pt")) for step in scores]
+    scored = []
+
+    def score(path):
+        scored.append(path.name)
+        return {"reach": scores[int(path.stem.split("-")[1])], "return_mean": 0.0}
+
+    step, table = select_agent(pool, score)
+    assert step == 60 and scored == [p.name for _, p in pool]  # each candidate scored once, in order
+    assert [row["step"] for row in table] == [20, 40, 60, 80] and table[1]["reach"]["desired_exit"] == 0.5
+    assert select_agent([(100, Path("a")), (200, Path("b"))], lambda p: {"reach": reach(1, 1, 1, 1, 1.0 if p.name == "a" else 0.5)})[0] == 100
+    with pytest.raises(ValueError, match="no agents"):
+        select_agent([], score)
+
+
+def test_the_candidates_are_the_agents_of_the_last_half_and_the_last_one():
+    saved = [(step, Path(f"agents/step-{step:07d}.pt")) for step in range(20_000, 200_001, 20_000)]
+    pool = candidates(saved, 200_000, Path("model.pt"))
+    assert [step for step, _ in pool] == [100_000, 120_000, 140_000, 160_000, 180_000, 200_000]
+    assert pool[-1][1] == Path("agents/step-0200000.pt")
+    assert candidates(saved[:9], 200_000, Path("model.pt"))[-1] == (200_000, Path("model.pt"))  # none saved at the end
+    assert candidates([], 300, Path("model.pt")) == [(300, Path("model.pt"))]
+
+
+def test_a_run_scored_on_another_stream_is_not_published_for_the_job(tmp_path):
+    job = Job("sac", "dense", 0, 20_000, variant="base", stream="validation")
+    folder = tmp_path / job.name
+    folder.mkdir()
+    (folder / "summary.json").write_text(json.dumps({"job": {"steps": 20_000}}))  # names no stream: the test stream
+    assert published(job, tmp_path) is None and published(replace(job, stream="test"), tmp_path) is not None
+    (folder / "summary.json").write_text(json.dumps({"job": {"steps": 20_000}, "stream": "validation"}))
+    assert published(job, tmp_path) is not None
+    with pytest.raises(ValueError, match="accepted: \\['test', 'validation'\\]"):
+        Job("sac", "dense", 0, 100, stream="training")
+
+
 def test_plan_covers_the_paper_experiments():
     names = [job.name for job in plan(seeds=3)]
     assert {"sac-dense-s2", "td3-dense-s0", "ddqn-dense-s1", "sac-empty-s0", "ddpg-empty-s0"} <= set(names)
@@ -142,6 +186,23 @@ def test_run_job_publishes_complete_results_and_skips_finished_ones(tmp_path):
     extended = run_job(longer, results, work)
     assert extended["job"]["steps"] == 400
     assert int(pd.read_csv(folder / "progress.csv")["step"].iloc[-1]) == 400
+
+
+def test_a_run_publishes_the_agent_its_validation_episodes_select_with_the_last_one_beside_it(tmp_path):
+    job = tiny_job(agent_every=100)  # agents saved at 100, 200 and 300 decisions: 200 and 300 are the last half
+    summary = run_job(job, tmp_path / "results", tmp_path / "work")
+    folder = tmp_path / "results" / job.name
+    assert sorted(p.name for p in folder.iterdir()) == ["config.json", "episodes.csv", "last_episodes.csv", "model.pt",
+                                                        "progress.csv", "summary.json"]
+    selection = summary["selection"]
+    assert [c["step"] for c in selection["candidates"]] == [200, 300] and selection["evaluation_seed"] == 0
+    assert selection["evaluation_stream"] == 2 and selection["selected_step"] in (200, 300)
+    assert summary["stream"] == "test" and summary["evaluation_seed"] == 10_000 and summary["last"]["step"] == 300
+    best = max(selection["candidates"], key=lambda c: ([c["reach"][k] for k in reversed(list(c["reach"]))], c["step"]))
+    assert best["step"] == selection["selected_step"]
+    assert len(pd.read_csv(folder / "episodes.csv")) == len(pd.read_csv(folder / "last_episodes.csv")) == 2
+    runs = load_runs(tmp_path / "results")
+    assert list(success_table(runs, "empty")["agent"].unique()) == ["selected", "last"]
 
 
 def test_runs_made_with_other_settings_are_neither_skipped_nor_trained_on(tmp_path):
@@ -190,11 +251,11 @@ def test_a_terminated_sweep_stops_its_runs_and_publishes_nothing(tmp_path):
     root = Path(__file__).resolve().parent.parent
     sweep = subprocess.Popen([sys.executable, "-c", script, str(tmp_path / "results"), str(tmp_path / "work")], cwd=root,
                              env={**os.environ, "PYTHONPATH": os.pathsep.join([str(root), str(root / "tests")])})
-    checkpoint, log = tmp_path / "work" / job.name / "checkpoint.pt", log_path(job, tmp_path / "work")
+    run_dir, log = tmp_path / "work" / job.name, log_path(job, tmp_path / "work")
     deadline = time.monotonic() + 120
-    while not checkpoint.is_file() and time.monotonic() < deadline:
+    while not committed_step(run_dir) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert checkpoint.is_file(), "the run wrote no checkpoint"
+    assert committed_step(run_dir), "the run committed no checkpoint"
     run_pid = int(re.search(r"\(pid (\d+)\)", log.read_text()).group(1))
     sweep.terminate()
     assert sweep.wait(timeout=30) != 0

@@ -9,10 +9,24 @@ skipped when the sweep is started again. A published run or a checkpoint made wi
 settings than its job's (an agent's default changed since) is neither skipped nor trained
 on: `check_settings` names the folders and settings, and moves or deletes nothing.
 
+Which agent is published, and on which episodes it is scored (the streams of
+`drlurban.task.vocabulary`). A run saves its agent every `agent_every` decisions. After
+training, a job of the reproduction (`stream="test"`) scores the agents saved in the last half
+of its training (at or after half its budget, the last agent included) on the validation
+stream, `episodes` episodes each, and publishes the best (`select_agent`: the highest goal
+share; ties go to the higher share at the checkpoint before it, from the desired exit back to
+the entrance, then to the later agent). That one agent is then scored on the test stream, and
+so is the last agent, beside it. A run that saved no agent in its last half publishes its last
+agent. A job of the ablations (`stream="validation"`) publishes its last agent scored on the
+validation stream: the ablations choose between settings, and choices are made there.
+
 Results of a job `<algo>-<scenario>-s<seed>` under the results folder:
-`progress.csv` (the learning curve), `episodes.csv` (one row per evaluation episode),
-`summary.json` (return, success at each checkpoint, termination causes, wall-clock, steps,
-the command), `model.pt` (the agent's weights) and `config.json` (the training settings).
+`progress.csv` (the learning curve), `episodes.csv` (one row per evaluation episode of the
+published agent), `summary.json` (return, success at each checkpoint, termination causes,
+wall-clock, steps, the command, the stream and base seed of its episodes; after a selection,
+`selection` with the validation scores of every candidate and `last` with the last agent's
+test numbers), `last_episodes.csv` (the last agent's test episodes, after a selection),
+`model.pt` (the published agent's weights) and `config.json` (the training settings).
 """
 
 from __future__ import annotations
@@ -29,9 +43,13 @@ from pathlib import Path
 
 from drlurban.experiments.run_log import RunLog, attempt_line, log_path
 from drlurban.experiments.run_log import ProgressLines
-from drlurban.task.vocabulary import ENV_ID, OBSERVATION_OF, TEST_SEED_OFFSET, env_kwargs_for
+from drlurban.task.vocabulary import CHECKPOINTS, ENV_ID, OBSERVATION_OF, env_kwargs_for, stream_base_seed
 
 EVALUATION_EPISODES = 50
+AGENT_EVERY = 20_000  # decisions between saved agents (the candidates of the selection)
+SELECTION_RULE = ("the agents saved at or after half the budget (the last included), each scored on "
+                  "the validation stream; the highest goal share, ties to the higher share at the checkpoint "
+                  "before it (desired exit back to entrance), then to the later agent")
 
 
 @dataclass(frozen=True)
@@ -47,6 +65,12 @@ class Job:
     overrides: dict = field(default_factory=dict, hash=False, compare=False)  # the agent's config
     variant: str = ""  # names a changed setting (ablations); part of the job's name
     env_config: dict = field(default_factory=dict, hash=False, compare=False)  # the task's config
+    stream: str = "test"  # the stream its published agent is scored on: "test" (after a selection) or "validation"
+    agent_every: int = AGENT_EVERY
+
+    def __post_init__(self):
+        if self.stream not in ("test", "validation"):
+            raise ValueError(f"unknown evaluation stream {self.stream!r}; accepted: ['test', 'validation']")
 
     @property
     def name(self) -> str:
@@ -117,11 +141,12 @@ SUMMARY_STAGED = "summary.json.partial"  # a staged summary.json's name until th
 
 
 def published(job: Job, results: Path) -> dict | None:
-    """The summary of `job` if it is published under `results` with the same budget."""
+    """The summary of `job` if it is published under `results` with the same budget and
+    scored on the same stream (a summary that names none was scored on the test stream)."""
     path = Path(results) / job.name / "summary.json"
     if path.is_file():
         summary = json.loads(path.read_text())
-        if summary["job"]["steps"] == job.steps:
+        if summary["job"]["steps"] == job.steps and summary.get("stream", "test") == job.stream:
             return summary
     return None
 
@@ -148,7 +173,7 @@ def train_and_evaluate(job: Job, work: Path, *, command: str | None = None, atte
     `command`: the one recorded in the summary (default: this process's)."""
     import torch
 
-    from drlurban.agents.loop import evaluate, train
+    from drlurban.agents.loop import train
 
     run_dir = Path(work) / job.name
     log = RunLog(log_path(job, work), report)
@@ -164,19 +189,14 @@ def train_and_evaluate(job: Job, work: Path, *, command: str | None = None, atte
             with ProgressLines(run_dir / "progress.csv", job.steps, log):
                 train(job.algo, ENV_ID, steps=job.steps, seed=job.seed, run_dir=run_dir,
                       env_kwargs=env_kwargs, config=job.overrides or None, eval_every=job.eval_every,
-                      eval_steps=job.eval_steps, resume=trained > 0, overwrite=trained == 0, progress=progress)
+                      eval_steps=job.eval_steps, resume=trained > 0, overwrite=trained == 0, progress=progress,
+                      agent_every=job.agent_every)
         train_seconds = time.time() - start
-        log.write(f"evaluating {job.episodes} episodes")
-        evaluation_seed = TEST_SEED_OFFSET + job.seed
-        with tempfile.TemporaryDirectory() as tmp:
-            outcome = evaluate(run_dir, episodes=job.episodes, seed=evaluation_seed, csv_path=Path(tmp) / "episodes.csv")
-            files = {"episodes.csv": (Path(tmp) / "episodes.csv").read_bytes()}
-        for name in ("progress.csv", "model.pt", "config.json"):
+        files, summary = score_and_choose(job, run_dir, log)
+        for name in ("progress.csv", "config.json"):
             files[name] = (run_dir / name).read_bytes()
-        summary = {k: v for k, v in outcome.items() if k != "per_episode"}
         summary.update({
             "job": asdict(job),
-            "evaluation_seed": evaluation_seed,
             "train_seconds_this_session": round(train_seconds, 1),
             "command": command if command is not None else command_line(),
         })
@@ -186,6 +206,78 @@ def train_and_evaluate(job: Job, work: Path, *, command: str | None = None, atte
     except Exception as error:
         log.write(f"failed: {error!r}", traceback.format_exc())
         raise
+
+
+def score_and_choose(job: Job, run_dir: Path, log: RunLog) -> tuple[dict[str, bytes], dict]:
+    """Scores the trained run `run_dir` of `job` as the module's docstring says: its result
+    files (episodes.csv, model.pt, after a selection last_episodes.csv) and the start of its
+    summary (the published agent's numbers, the stream and base seed of its episodes, and
+    after a selection `selection` and `last`)."""
+    from drlurban.agents import evaluate
+    from drlurban.agents.run_folder import saved_agents
+
+    env_kwargs = job.env_kwargs()
+
+    def score(agent: Path, stream: str, csv_path: Path | None = None) -> dict:
+        seed, number = stream_base_seed(stream, job.seed)
+        outcome = evaluate(agent, ENV_ID, episodes=job.episodes, seed=seed, stream=number, env_kwargs=env_kwargs,
+                           csv_path=csv_path)
+        return {k: v for k, v in outcome.items() if k != "per_episode"}
+
+    last = run_dir / "model.pt"
+    seed, number = stream_base_seed(job.stream, job.seed)
+    summary = {"stream": job.stream, "evaluation_seed": seed, "evaluation_stream": number}
+    pool = candidates(saved_agents(run_dir), job.steps, last) if job.stream == "test" else []
+    with tempfile.TemporaryDirectory() as tmp:
+        episodes = Path(tmp) / "episodes.csv"
+        if len(pool) < 2:  # nothing to choose between: the last agent is published
+            log.write(f"evaluating the last agent on {job.episodes} {job.stream} episodes")
+            summary = score(last, job.stream, episodes) | summary
+            return {"episodes.csv": episodes.read_bytes(), "model.pt": last.read_bytes()}, summary
+        log.write(f"scoring {len(pool)} saved agents on {job.episodes} validation episodes each")
+        step, scores = select_agent(pool, lambda agent: score(agent, "validation"))
+        chosen = dict(pool)[step]
+        log.write(f"selected the agent at step {step}; evaluating it and the last agent on {job.episodes} test episodes")
+        tested = score(chosen, "test", episodes)
+        files = {"episodes.csv": episodes.read_bytes(), "model.pt": chosen.read_bytes()}
+        if step == job.steps:  # the last agent was selected: its test episodes are the same
+            files["last_episodes.csv"], last_tested = files["episodes.csv"], tested
+        else:
+            last_tested = score(last, "test", Path(tmp) / "last_episodes.csv")
+            files["last_episodes.csv"] = (Path(tmp) / "last_episodes.csv").read_bytes()
+    summary = tested | summary
+    validation_seed, validation_stream = stream_base_seed("validation", job.seed)
+    summary["selection"] = {"rule": SELECTION_RULE, "stream": "validation", "evaluation_seed": validation_seed,
+                            "evaluation_stream": validation_stream, "episodes": job.episodes,
+                            "selected_step": step, "candidates": scores}
+    summary["last"] = {"step": job.steps, **last_tested}
+    return files, summary
+
+
+def candidates(saved: list[tuple[int, Path]], steps: int, last: Path) -> list[tuple[int, Path]]:
+    """The agents a selection scores, (step, path) by step: those saved at or after half the
+    budget `steps`, and the last agent `last` (model.pt) at `steps` unless one is saved there."""
+    pool = [(step, Path(path)) for step, path in saved if 2 * step >= steps and step <= steps]
+    if not any(step == steps for step, _ in pool):
+        pool.append((steps, Path(last)))
+    return sorted(pool, key=lambda c: c[0])
+
+
+def selection_key(step: int, reach: dict) -> tuple:
+    """What the selection maximises: the goal share, then the shares of the checkpoints before
+    it from the desired exit back to the entrance, then the step (the later agent)."""
+    return tuple(reach[name] for name in reversed(CHECKPOINTS)) + (step,)
+
+
+def select_agent(pool: list[tuple[int, Path]], score) -> tuple[int, list[dict]]:
+    """The step of the best agent of `pool` ((step, path) pairs) by `selection_key`, and every
+    candidate's score, in the order of `pool`: {"step", "reach", "return_mean", ...}, where
+    `score(path)` returns an evaluation summary with `reach` (each checkpoint's share)."""
+    if not pool:
+        raise ValueError("no agents to choose from")
+    scores = [{"step": int(step), **score(path)} for step, path in pool]
+    best = max(scores, key=lambda s: selection_key(s["step"], s["reach"]))
+    return best["step"], scores
 
 
 def publish(name: str, files: dict[str, bytes], results: Path) -> dict:
@@ -212,11 +304,9 @@ def publish(name: str, files: dict[str, bytes], results: Path) -> dict:
 
 def _trained_steps(run_dir: Path) -> int:
     """The step of a run folder's checkpoint (0 without one)."""
-    if not (run_dir / "checkpoint.pt").is_file():
-        return 0
-    import torch
+    from drlurban.agents.run_folder import committed_step
 
-    return int(torch.load(run_dir / "checkpoint.pt", weights_only=False)["step"])
+    return committed_step(run_dir)
 
 
 def _share(summary: dict, checkpoint: str) -> str:
