@@ -1,5 +1,8 @@
-"""The VAE: shapes, the two loss terms by hand, weights on disk, the frozen encoder."""
+"""The VAE: shapes, the two loss terms by hand, weights on disk, the frozen encoder; its
+training (bf16 and channels-last steps against float32, exact resume, a checkpoint read with
+weights_only=True); the metrics on hand-painted pictures whose answers are known."""
 
+import csv
 import math
 
 import numpy as np
@@ -7,7 +10,9 @@ import pytest
 import torch
 
 from drlurban.vae.model import VAE, Encoder, load_weights, loss_terms, object_mask, save_weights
+from drlurban.vae import metrics
 from drlurban.vae.metrics import layer_iou, layer_masks
+from drlurban.vae.training import read_checkpoint, train, train_step
 
 torch.set_num_threads(1)
 
@@ -124,3 +129,185 @@ def test_shipped_weights_load():
 
     vae = load_weights(DEFAULT_WEIGHTS)
     assert vae.latent_size == 64
+
+
+# --- training -----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    from drlurban.vae.dataset import collect
+
+    out = tmp_path_factory.mktemp("birdviews")
+    collect(out, n=48, seed=0, progress=False)
+    return out
+
+
+def _log_rows(run_dir):
+    with (run_dir / "log.csv").open() as f:
+        return [row[:-1] for row in csv.reader(f)]  # all but the wall-clock seconds
+
+
+def test_bf16_and_channels_last_steps_agree_with_float32():
+    images = torch.as_tensor(np.random.default_rng(0).integers(0, 256, size=(8, 64, 64, 3), dtype=np.uint8))
+    losses = {}
+    for name, bf16, memory_format in (("fp32", False, torch.contiguous_format),
+                                      ("channels_last", False, torch.channels_last),
+                                      ("bf16", True, torch.channels_last)):
+        torch.manual_seed(0)
+        vae = VAE().to(memory_format=memory_format)
+        optimizer = torch.optim.Adam(vae.parameters(), lr=1e-4)
+        torch.manual_seed(1)  # the same reparameterisation noise
+        terms = train_step(vae, optimizer, images, bf16=bf16, memory_format=memory_format)
+        assert terms["loss"].dtype == torch.float32  # the loss is computed in float32
+        assert all(p.dtype == torch.float32 for p in vae.parameters())  # so are the weights
+        losses[name] = terms["loss"].item()
+    assert losses["channels_last"] == pytest.approx(losses["fp32"], rel=1e-5)
+    assert losses["bf16"] == pytest.approx(losses["fp32"], rel=1e-2)
+    assert losses["bf16"] != losses["fp32"]  # bf16 did run: its rounding shows
+
+
+def test_resume_continues_exactly_and_keeps_its_settings(tiny_dataset, tmp_path):
+    settings = dict(max_images=40, batch_size=16, lr=1e-3, seed=3, progress=False, threads=1)
+    straight = train(tiny_dataset, tmp_path / "straight", epochs=2, **settings)
+    train(tiny_dataset, tmp_path / "parts", epochs=1, **settings)
+    resumed = train(tiny_dataset, tmp_path / "parts", epochs=2, resume=True, **settings)
+    assert _log_rows(tmp_path / "parts") == _log_rows(tmp_path / "straight")
+    a = load_weights(tmp_path / "straight" / "vae.pt").state_dict()
+    b = load_weights(tmp_path / "parts" / "vae.pt").state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert resumed["held_out_iou"] == straight["held_out_iou"]
+    state = read_checkpoint(tmp_path / "parts" / "checkpoint.pt")
+    assert state["epoch"] == 2 and state["settings"]["lr"] == 1e-3
+    with pytest.raises(ValueError, match="other settings.*'lr': \\(0.001, 0.01\\)"):
+        train(tiny_dataset, tmp_path / "parts", epochs=3, resume=True, **{**settings, "lr": 1e-2})
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        train(tiny_dataset, tmp_path / "parts", epochs=3, **settings)
+
+
+class _WritesAFile:
+    """Unpickling this object runs exec(), which writes `path`."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return exec, (f"open({self.path!r}, 'w').write('unpickled')",)
+
+
+def test_resume_refuses_a_checkpoint_that_carries_a_pickled_object(tiny_dataset, tmp_path):
+    settings = dict(max_images=40, batch_size=16, seed=0, progress=False, threads=1)
+    run = tmp_path / "run"
+    train(tiny_dataset, run, epochs=1, **settings)
+    marker = tmp_path / "written-by-the-checkpoint"
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    state["epoch"] = _WritesAFile(marker)
+    torch.save(state, run / "checkpoint.pt")
+    with pytest.raises(ValueError, match="refused"):
+        train(tiny_dataset, run, epochs=2, resume=True, **settings)
+    assert not marker.exists()
+    with pytest.raises(ValueError, match="refused"):
+        read_checkpoint(run / "checkpoint.pt")
+    assert not marker.exists()
+    torch.load(run / "checkpoint.pt", weights_only=False)  # what a plain load would have done
+    assert marker.read_text() == "unpickled"
+
+
+def test_bad_thread_count_is_refused(tiny_dataset, tmp_path):
+    with pytest.raises(ValueError, match="threads must be a positive number"):
+        train(tiny_dataset, tmp_path / "run", epochs=1, threads=0, progress=False)
+
+
+# --- metrics on painted pictures -----------------------------------------------------------
+
+GREEN = [(0, round(v), 0) for v in metrics.FRAME_LEVELS]  # newest first: 255, 191, 128, 64
+RED = [(round(v), 0, 0) for v in metrics.FRAME_LEVELS]
+
+
+def _at(distance_ahead_m: float, lateral_m: float = 0.0) -> tuple[int, int]:
+    """(row, column) of the pixel `distance_ahead_m` ahead of the ego and `lateral_m` right."""
+    x, y = metrics.EGO_PIXEL
+    k = metrics.PIXELS_PER_METRE
+    return int(round(y - distance_ahead_m * k)), int(round(x + lateral_m * k))
+
+
+def _scene() -> np.ndarray:
+    """Road everywhere, the route straight ahead (3 px wide), the ego, and 2 x 4 px vehicles:
+    on the route 10 m ahead, in the next lane (4 m right) 10 m ahead, on the route 18 m ahead,
+    on the route behind the ego, and far off the route at ~35 m."""
+    image = np.full((64, 64, 3), 128, dtype=np.uint8)
+    ego_row, ego_col = _at(0.0)
+    image[:, ego_col - 1 : ego_col + 2] = (0, 0, 255)
+    image[ego_row - 2 : ego_row + 2, ego_col - 1 : ego_col + 1] = RED[0]
+    for ahead, lateral in ((10, 0), (10, 4), (18, 0), (-6, 0), (20, -18)):
+        row, col = _at(ahead, lateral)
+        image[row - 2 : row + 2, col - 1 : col + 1] = GREEN[0]
+    return image
+
+
+def test_vehicles_distance_and_route_ahead_on_a_painted_scene():
+    found = metrics.vehicles(_scene())
+    assert len(found) == 5
+    assert [v["pixels"].sum() for v in found] == [8] * 5
+    by_distance = sorted(found, key=lambda v: v["distance"])
+    # Centroids sit half a pixel from the painted spot (a 2 x 4 box centred between pixels).
+    distances = [v["distance"] for v in by_distance]
+    assert distances[0] == pytest.approx(6, abs=0.7)  # behind, on the route
+    assert distances[1] == pytest.approx(10, abs=0.7)  # ahead, on the route
+    assert distances[2] == pytest.approx(math.hypot(10, 4), abs=0.7)  # the next lane
+    assert distances[3] == pytest.approx(18, abs=0.7)
+    assert distances[4] == pytest.approx(math.hypot(20, 18), abs=0.7)
+    assert [v["on_route_ahead"] for v in by_distance] == [False, True, False, True, False]
+
+
+def test_vehicle_recall_counts_half_kept_vehicles_by_band_and_on_the_route_ahead():
+    original = _scene()
+    reconstruction = original.copy()
+    row, col = _at(10, 0)
+    reconstruction[row - 2 : row, col - 1 : col + 1] = (0, 0, 255)  # half of it left: still kept
+    row, col = _at(18, 0)
+    reconstruction[row - 2 : row + 1, col - 1 : col + 1] = (0, 0, 255)  # a quarter left: lost
+    row, col = _at(20, -18)
+    reconstruction[row - 2 : row + 2, col - 1 : col + 1] = (0, 180, 0)  # too faint: lost
+    recall = metrics.vehicle_recall(original[None], reconstruction[None])
+    assert recall["all"] == {"vehicles": 5, "kept": 3, "recall": 0.6}
+    assert recall["0-10 m"] == {"vehicles": 1, "kept": 1, "recall": 1.0}  # behind, 6 m
+    assert recall["10-20 m"] == {"vehicles": 3, "kept": 2, "recall": 2 / 3}
+    assert recall["20-30 m"]["vehicles"] == 1 and recall["20-30 m"]["kept"] == 0
+    assert recall[">= 30 m"]["vehicles"] == 0 and math.isnan(recall[">= 30 m"]["recall"])
+    assert recall["route_ahead"] == {"vehicles": 2, "kept": 1, "recall": 0.5}
+    same = metrics.vehicle_recall(original[None], original[None])
+    assert same["all"]["recall"] == 1.0 and same["route_ahead"]["vehicles"] == 2
+
+
+def test_history_frames_are_told_apart_and_scored():
+    image = np.zeros((1, 64, 64, 3), dtype=np.uint8)
+    for k in range(4):  # one box per frame, older ones further down
+        image[0, 10 * k : 10 * k + 4, 5:9] = GREEN[k]
+        image[0, 10 * k : 10 * k + 4, 40:42] = RED[k]
+    for layer in ("others", "ego"):
+        masks = metrics.frame_masks(image, layer)
+        assert [int(m.sum()) for m in masks] == ([16] * 4 if layer == "others" else [8] * 4)
+        assert all(m[0, 10 * k, 6 if layer == "others" else 40] for k, m in enumerate(masks))
+    faded = image.copy()
+    faded[0, 30:34, 5:9] = 0  # the oldest green frame lost
+    faded[0, 10:14, 40:42] = RED[2]  # the second red frame darkened into the third's level
+    history = metrics.history_iou(image, faded)
+    assert history["others"] == [1.0, 1.0, 1.0, 0.0]
+    assert history["ego"] == [1.0, 0.0, 0.5, 1.0]
+    with pytest.raises(ValueError, match="unknown vehicle layer"):
+        metrics.frame_masks(image, "route")
+
+
+def test_report_checks_each_goal():
+    original = _scene()[None]
+    result = metrics.report(original, original)
+    assert result["iou"] == {"road": 1.0, "route": 1.0, "others": 1.0, "ego": 1.0}
+    assert all(result["goals_met"].values()) and len(result["goals_met"]) == 5
+    lost = original.copy()
+    lost[lost[..., 1] == 255] = 128  # every other vehicle gone
+    result = metrics.report(original, lost)
+    assert result["goals_met"]["route_ahead_recall"] is False and result["goals_met"]["iou others"] is False
+    assert result["iou"]["others"] == 0.0
+    assert result["goals_met"]["iou road"] is True  # 40 more road pixels among ~3 700
+    assert result["goals_met"]["iou ego"] is True

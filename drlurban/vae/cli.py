@@ -32,6 +32,9 @@ def add_parsers(commands) -> None:
     p.add_argument("--max-images", type=positive_int, default=None, help="use only the first N images")
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for the forward pass (weights, optimiser and loss stay float32)")
+    p.add_argument("--channels-last", action="store_true", help="NHWC memory layout for the model and the batches")
+    p.add_argument("--threads", type=int, default=None, help="torch threads for this run (default: torch's own)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.set_defaults(func=_train)
 
@@ -88,6 +91,9 @@ def _train(args) -> int:
             seed=args.seed,
             device=args.device,
             max_images=args.max_images,
+            bf16=args.bf16,
+            channels_last=args.channels_last,
+            threads=args.threads,
             resume=args.resume,
             command=_command(),
         )

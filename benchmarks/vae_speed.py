@@ -1,0 +1,111 @@
+"""How fast does the VAE train? Images per second of one training step, per setting, against
+the float32 path in the same run.
+
+    python benchmarks/vae_speed.py [--data runs/birdview-50k] [--threads 1] [--batch-sizes 64,128,256]
+                                   [--repeats 9] [--steps 3] [--seed 0]
+
+A training step is `drlurban.vae.training.train_step` (uint8 batch -> float, forward, the
+loss, backward, Adam), the very function `train-vae` runs. Settings: float32 (the baseline,
+NCHW), channels-last, bfloat16 autocast, and both, at each batch size. The settings are
+timed interleaved (repeat r times each setting in turn, `--steps` steps each), so that other
+load on the machine falls on all of them alike; a setting's speed is the median over the
+repeats, and its ratio is against float32 NCHW at batch 128 (train-vae's default) timed in
+the same run. Without --data the batches are random bird-view-like uint8 images (the speed
+of the step does not depend on the pictures); with --data, the first images of a dataset.
+
+For two runs side by side, start the benchmark twice at once with `--threads 1`, or once
+with `--threads 2` to compare one run on both cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from drlurban.vae.model import VAE  # noqa: E402
+from drlurban.vae.training import train_step  # noqa: E402
+
+BASELINE = ("fp32", 128)
+PRECISIONS = {  # name: (bf16, channels_last)
+    "fp32": (False, False),
+    "fp32+channels_last": (False, True),
+    "bf16": (True, False),
+    "bf16+channels_last": (True, True),
+}
+
+
+def images(args, n: int) -> np.ndarray:
+    if args.data:
+        from drlurban.vae import dataset
+
+        return dataset.load(args.data, n)
+    rng = np.random.default_rng(args.seed)
+    palette = np.array([(0, 0, 0), (128, 128, 128), (0, 0, 255), (0, 255, 0), (255, 0, 0)], dtype=np.uint8)
+    return palette[rng.choice(len(palette), size=(n, 64, 64), p=[0.4, 0.4, 0.1, 0.07, 0.03])]
+
+
+def make_step(vae, optimizer, batches, bf16, memory_format):
+    def step():
+        for x in batches:
+            train_step(vae, optimizer, x, bf16=bf16, memory_format=memory_format)
+
+    return step
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", default=None, help="a bird-view dataset folder (default: random images)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--batch-sizes", default="64,128,256")
+    parser.add_argument("--precisions", default=",".join(PRECISIONS), help=f"any of {list(PRECISIONS)}")
+    parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--steps", type=int, default=3, help="training steps per timing")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
+    precisions = [p.strip() for p in args.precisions.split(",")]
+    unknown = [p for p in precisions if p not in PRECISIONS]
+    if unknown:
+        raise SystemExit(f"unknown precision(s) {unknown}; accepted: {list(PRECISIONS)}")
+    keys = [(p, b) for p in precisions for b in batch_sizes]
+    if BASELINE not in keys:
+        keys.insert(0, BASELINE)
+    data = torch.as_tensor(images(args, max(b for _, b in keys) * args.steps))
+
+    runs = {}
+    for precision, batch in keys:
+        bf16, channels_last = PRECISIONS[precision]
+        memory_format = torch.channels_last if channels_last else torch.contiguous_format
+        torch.manual_seed(args.seed)
+        vae = VAE().to(memory_format=memory_format)
+        optimizer = torch.optim.Adam(vae.parameters(), lr=1e-4)
+        batches = [data[i * batch : (i + 1) * batch] for i in range(args.steps)]
+        step = make_step(vae, optimizer, batches, bf16, memory_format)
+        step()  # warm-up: oneDNN picks and caches its kernels on the first calls
+        runs[(precision, batch)] = (step, batch * args.steps, [])
+    for _ in range(args.repeats):
+        for key, (step, count, times) in runs.items():
+            start = time.perf_counter()
+            step()
+            times.append(count / (time.perf_counter() - start))
+
+    base = statistics.median(runs[BASELINE][2])
+    print(f"VAE training step, {args.threads} thread(s), {args.repeats} interleaved repeats of {args.steps} steps; "
+          f"images/s (median, min-max) and ratio to {BASELINE[0]} at batch {BASELINE[1]}")
+    for (precision, batch), (_, _, speeds) in runs.items():
+        median = statistics.median(speeds)
+        print(f"  {precision:20s} batch {batch:4d}: {median:7.0f} img/s ({min(speeds):.0f}-{max(speeds):.0f})"
+              f"  x{median / base:.2f}")
+
+
+if __name__ == "__main__":
+    main()
