@@ -7,7 +7,7 @@ and DQN, same layer sizes, batch 256, 64-d observations (the latent state) and 2
 (from the repository root, with drlurban installed or PYTHONPATH=.)
 
 Both sides include drawing the mini-batch from their replay buffer. SB3's SAC is the 2019
-algorithm (twin target Q, learned temperature): compare it with ours `variant="2019"`; the
+algorithm (twin target Q, learned temperature): compare it with our `SAC2019`; the
 paper's 2018 version (with a value network) is timed too. SB3's TD3 policy has no batch
 norm; ours has the paper's. SB3's DQN regresses with the Huber loss and clips the gradient
 norm to 10, as our DDQN by default; our DDQN with the plain squared error and no clip is
@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from drlurban.agents import DDQN, SAC, TD3, DDQNConfig, ReplayBuffer, SACConfig, TD3Config
+from drlurban.agents import DDQN, SAC, SAC2019, TD3, DDQNConfig, ReplayBuffer, SACConfig, TD3Config
 
 OBS, ACT, BATCH = 64, 2, 256
 
@@ -116,7 +116,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     sac_arch, td3_arch = (256, 128, 64, 32), (64, 200, 20)
     fns = {
-        "sac2019": ours(SAC, SACConfig(variant="2019"), args.fill),
+        "sac2019": ours(SAC2019, SACConfig(variant="2019"), args.fill),
         "sac2018": ours(SAC, SACConfig(variant="2018"), args.fill),
         "sb3_sac": sb3("sac", sac_arch, args.fill),
         "td3": ours(TD3, TD3Config(), args.fill),

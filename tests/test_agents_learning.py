@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from agent_envs import BrightnessImage, Reach1D
-from drlurban.agents import load, run_episodes, summarize, train
+from drlurban.agents import SAC, SAC2019, TD3, load, run_episodes, summarize, train
 
 torch.set_num_threads(1)
 
@@ -29,19 +29,21 @@ def test_reach1d_baseline():
 
 
 @pytest.mark.parametrize(
-    "algo, config",
+    "algo, config, Agent",
     [
-        ("sac", {"variant": "2018"}),
-        ("sac", {"variant": "2019"}),
+        ("sac", {"variant": "2018"}, SAC),
+        ("sac", {"variant": "2019"}, SAC2019),
         # the paper's noise schedule, on a time scale fitting the budget
-        ("td3", {"delta": (0.5,), "decay_steps": 2000, "max_episode_steps": 8}),
+        ("td3", {"delta": (0.5,), "decay_steps": 2000, "max_episode_steps": 8}, TD3),
     ],
     ids=["sac2018", "sac2019", "td3"],
 )
-def test_continuous_agents_reach_the_target(algo, config, tmp_path):
+def test_continuous_agents_reach_the_target(algo, config, Agent, tmp_path):
     cfg = {"learning_starts": 200, "batch_size": 64, **config}
     run = train(algo, Reach1D, steps=1000, seed=0, run_dir=tmp_path, config=cfg, eval_every=1000, eval_steps=80, progress=False)
-    assert eval_return(load(run), Reach1D) > -1.5
+    agent = load(run)
+    assert type(agent) is Agent
+    assert eval_return(agent, Reach1D) > -1.5
 
 
 def test_ddqn_reaches_the_target(tmp_path):

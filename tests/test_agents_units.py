@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from drlurban.agents import DDPG, DDQN, SAC, TD3, ReplayBuffer, SACConfig, TD3Config, load, make_config, summarize
+from drlurban.agents import ALGOS, DDPG, DDQN, SAC, SAC2019, TD3, ReplayBuffer, SACConfig, TD3Config, load, make_config, summarize
 from drlurban.agents.cli import add_evaluate_parser, add_train_parser, env_kwargs_for, parse_env_overrides, parse_overrides
 from drlurban.agents.buffer import NStepTransitions
 from drlurban.agents.common import EnsembleMLP
@@ -208,22 +208,30 @@ def test_sac_squashed_log_prob_matches_change_of_variables():
     torch.testing.assert_close(logp, expected, rtol=1e-4, atol=1e-4)
 
 
-def test_sac_2018_losses_by_hand():
-    agent = SAC(LATENT, ACTION, SACConfig(alpha=0.3), seed=2)
-    # move the target V away from V so that the test tells them apart
+def min_member(ens: EnsembleMLP, x: torch.Tensor) -> torch.Tensor:
+    """min(Q_1(x), Q_2(x)), member by member."""
+    return torch.minimum(member_forward(ens, 0, x), member_forward(ens, 1, x))
+
+
+def sac_losses_on_a_batch(agent, target: torch.nn.Module):
+    """`agent.losses` on a random batch after moving the weights of `target` (a target
+    network) away from the online ones, so that a test tells them apart; with the batch, and a
+    generator in the state that `agent.losses` drew from, to draw its samples again."""
     with torch.no_grad():
-        for p in agent.v_target.parameters():
+        for p in target.parameters():
             p.add_(0.05)
     batch = random_batch(16)
-    state = agent.generator.get_state()
-    losses = agent.losses_2018(batch)
+    g = torch.Generator().manual_seed(0)
+    g.set_state(agent.generator.get_state())
+    return agent.losses(batch), [batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated")], g
 
-    s, a, r, s2, d = (batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated"))
+
+def test_sac_2018_losses_by_hand():
+    agent = SAC(LATENT, ACTION, SACConfig(alpha=0.3), seed=2)
+    losses, (s, a, r, s2, d), g = sac_losses_on_a_batch(agent, agent.v_target)
     with torch.no_grad():
-        g = torch.Generator().manual_seed(0)
-        g.set_state(state)
         a_new, log_pi = agent.policy.sample(s, g)
-        q_new = torch.minimum(member_forward(agent.q, 0, torch.cat([s, a_new], 1)), member_forward(agent.q, 1, torch.cat([s, a_new], 1)))
+        q_new = min_member(agent.q, torch.cat([s, a_new], 1))
         v_hat = q_new - 0.3 * log_pi
         q_hat = r + 0.99 * (1 - d) * agent.v_target(s2).squeeze(-1)
         j_q = sum(0.5 * ((member_forward(agent.q, i, torch.cat([s, a], 1)) - q_hat) ** 2).mean() for i in range(2))
@@ -232,23 +240,61 @@ def test_sac_2018_losses_by_hand():
     torch.testing.assert_close(losses["loss_q"].detach(), j_q)
     torch.testing.assert_close(losses["loss_v"].detach(), j_v)
     torch.testing.assert_close(losses["loss_pi"].detach(), j_pi)
+    assert set(losses) == set(agent.loss_names)  # the losses it has, none padded
 
 
-@pytest.mark.parametrize("variant", ["2018", "2019"])
-def test_sac_each_loss_reaches_only_its_network(variant):
-    agent = SAC(LATENT, ACTION, SACConfig(variant=variant), seed=4)
+def test_sac_2019_losses_by_hand():
+    agent = SAC2019(LATENT, ACTION, SACConfig(variant="2019", alpha=0.3), seed=2)
+    losses, (s, a, r, s2, d), g = sac_losses_on_a_batch(agent, agent.q_target)
+    with torch.no_grad():
+        a2, log_pi2 = agent.policy.sample(s2, g)  # drawn first: a' for the target
+        a_new, log_pi = agent.policy.sample(s, g)
+        q_hat = r + 0.99 * (1 - d) * (min_member(agent.q_target, torch.cat([s2, a2], 1)) - 0.3 * log_pi2)
+        j_q = sum(0.5 * ((member_forward(agent.q, i, torch.cat([s, a], 1)) - q_hat) ** 2).mean() for i in range(2))
+        q_new = min_member(agent.q, torch.cat([s, a_new], 1))
+        j_pi = (0.3 * log_pi - q_new).mean()
+        j_alpha = -(math.log(0.3) * (log_pi - 2.0)).mean()  # H_target = -dim(A) = -2
+    torch.testing.assert_close(losses["loss_q"].detach(), j_q)
+    torch.testing.assert_close(losses["loss_pi"].detach(), j_pi)
+    torch.testing.assert_close(losses["loss_alpha"].detach(), j_alpha)
+    assert float(losses["alpha"]) == pytest.approx(0.3)
+    assert set(losses) == set(agent.loss_names)
+
+
+@pytest.mark.parametrize("Agent", [SAC, SAC2019], ids=["2018", "2019"])
+def test_sac_each_loss_reaches_only_its_network(Agent):
+    agent = ALGOS["sac"](LATENT, ACTION, SACConfig(variant="2018" if Agent is SAC else "2019"), seed=4)
+    assert type(agent) is Agent
     batch = random_batch(16)
     state = agent.generator.get_state()
-    losses = agent.losses_2018(batch) if variant == "2018" else agent.losses_2019(batch)
-    losses["total"].backward()
+    losses = agent.losses(batch)
+    sum(value for key, value in losses.items() if key.startswith("loss_")).backward()  # as `update` steps them
     agent.generator.set_state(state)
-    again = agent.losses_2018(batch) if variant == "2018" else agent.losses_2019(batch)
-    q_params = list(agent.q.parameters())
-    for got, want in zip(q_params, torch.autograd.grad(again["loss_q"], q_params, retain_graph=True)):
-        torch.testing.assert_close(got.grad, want)
-    pi_params = list(agent.policy.parameters())
-    for got, want in zip(pi_params, torch.autograd.grad(again["loss_pi"], pi_params, retain_graph=True)):
-        torch.testing.assert_close(got.grad, want)
+    again = agent.losses(batch)
+    own = {"loss_q": agent.q, "loss_pi": agent.policy}
+    own |= {"loss_v": agent.v} if Agent is SAC else {"loss_alpha": agent.nets}  # nets' own parameter: log alpha
+    for loss, net in own.items():
+        params = list(net.parameters(recurse=False) if loss == "loss_alpha" else net.parameters())
+        for got, want in zip(params, torch.autograd.grad(again[loss], params, retain_graph=True), strict=True):
+            torch.testing.assert_close(got.grad, want)
+
+
+@pytest.mark.parametrize("variant, Agent", [("2018", SAC), ("2019", SAC2019)])
+def test_sac_variant_picks_the_class(variant, Agent, tmp_path):
+    """ALGOS["sac"] builds the class of the config's variant, and a saved agent loads as it."""
+    agent = ALGOS["sac"](LATENT, ACTION, make_config("sac", {"variant": variant}), seed=0)
+    assert type(agent) is Agent and agent.name == "sac" and agent.config.variant == variant
+    assert ALGOS["sac"].Config is Agent.Config is SACConfig
+    assert type(Agent(LATENT, ACTION)) is Agent and Agent(LATENT, ACTION).config.variant == variant  # its default config
+    logged = agent.update(random_batch(8))
+    assert tuple(logged) == agent.loss_names  # each logs the losses it has, none padded with zeros
+    agent.save(tmp_path / "model.pt")
+    assert type(load(tmp_path)) is Agent
+    other = "2019" if variant == "2018" else "2018"
+    with pytest.raises(ValueError, match=f"variant '{other}'"):
+        Agent(LATENT, ACTION, SACConfig(variant=other))
+    with pytest.raises(ValueError, match="'2020'"):
+        ALGOS["sac"](LATENT, ACTION, SACConfig(variant="2020"))
 
 
 def test_ensemble_matches_members():
@@ -260,8 +306,42 @@ def test_ensemble_matches_members():
     torch.testing.assert_close(ens(x, members=slice(1, 2))[0].squeeze(-1), out[1])
 
 
+
+# -- behaviour kept: the recorded trace ------------------------------------------------------------
+def _trace_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "agent_update_trace.py"
+    spec = importlib.util.spec_from_file_location("agent_update_trace", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+TRACE = _trace_script()
+
+
+@pytest.mark.parametrize("name", list(TRACE.AGENTS))
+def test_updates_repeat_the_recorded_trace(name):
+    """The same actions, losses and final weights, bit for bit, as the trace that
+    scripts/agent_update_trace.py recorded (tests/data/agent_update_trace.json): the same
+    random draws in the same order and the same floating-point arithmetic. The record may log
+    more losses than the agent now does (SAC once padded its log with zeros); every loss the
+    agent logs must be in it."""
+    import json
+
+    recorded = json.loads(TRACE.OUT.read_text())[name]
+    now = TRACE.trace(name, recorded["updates"])
+    assert now["actions"] == recorded["actions"]
+    assert set(now["losses"]) <= set(recorded["losses"])
+    for loss, values in now["losses"].items():
+        assert values == recorded["losses"][loss], loss
+    assert now["nets"] == recorded["nets"]  # the same state_dict keys, the same tensors
+
+
 # -- saving and loading -------------------------------------------------------------------------
-@pytest.mark.parametrize("algo", ["ddqn", "td3", "sac", "ddpg"])
+@pytest.mark.parametrize("algo", ["ddqn", "td3", "sac", "sac2019", "ddpg"])
 def test_save_load_round_trip(algo, tmp_path):
     if algo == "ddqn":
         agent, batch, obs = DDQN(LATENT, gym.spaces.Discrete(9)), random_batch(8, discrete=9), np.random.randn(5, 64)
@@ -272,7 +352,7 @@ def test_save_load_round_trip(algo, tmp_path):
                  "next_obs": torch.randint(0, 256, (8, 16, 16, 3), dtype=torch.uint8)}
         obs = np.random.randint(0, 256, (5, 16, 16, 3), dtype=np.uint8)
     else:
-        agent = {"td3": TD3, "sac": SAC}[algo](LATENT, ACTION)
+        agent = {"td3": TD3, "sac": SAC, "sac2019": SAC2019}[algo](LATENT, ACTION)
         batch, obs = random_batch(8), np.random.randn(5, 64)
     for _ in range(3):  # TD3: includes a policy step, so batch-norm statistics moved
         agent.update(batch)
@@ -285,8 +365,8 @@ def test_save_load_round_trip(algo, tmp_path):
 
 def test_ddpg_update_flushes_subnormals_and_restores_the_default():
     """The critic's weight decay leaves subnormal weights (ddpg.py), on which CPU kernels run
-    9 times slower: the update's arithmetic reads and writes them as zero, and subnormals are
-    kept again after it (torch's default)."""
+    many times slower: the update's arithmetic reads and writes them as zero, and subnormals
+    are kept again after it (torch's default)."""
     img = gym.spaces.Box(0, 255, (16, 16, 3), np.uint8)
     batch = {**random_batch(8), "obs": torch.randint(0, 256, (8, 16, 16, 3), dtype=torch.uint8),
              "next_obs": torch.randint(0, 256, (8, 16, 16, 3), dtype=torch.uint8)}

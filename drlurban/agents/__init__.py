@@ -2,7 +2,8 @@
 
 * `ddqn.DDQN`  - Double DQN with Q-weighted exploration (discrete actions)
 * `td3.TD3`    - TD3 with the paper's scheduled exploration noise
-* `sac.SAC`    - SAC with a value network (2018), or the 2019 version (`variant="2019"`)
+* `sac.SAC`    - SAC with a value network (2018), as in the paper
+* `sac2019.SAC2019` - SAC 2019 (twin target Q, learned temperature; `variant="2019"`), for comparison
 * `ddpg.DDPG`  - the front-view-image DDPG baseline (Lillicrap et al.'s pixel settings)
 
 `train()` runs any of them on a gymnasium env, `evaluate()` measures a saved agent,
@@ -15,9 +16,10 @@ from drlurban.agents.ddqn import DDQN, DDQNConfig
 from drlurban.agents.algorithms import ALGOS, make_config
 from drlurban.agents.loop import CHECKPOINT_NAMES, evaluate, load, run_episodes, summarize, train
 from drlurban.agents.sac import SAC, SACConfig
+from drlurban.agents.sac2019 import SAC2019
 from drlurban.agents.td3 import TD3, TD3Config
 
 __all__ = [
-    "ALGOS", "CHECKPOINT_NAMES", "DDPG", "DDPGConfig", "DDQN", "DDQNConfig", "ReplayBuffer", "SAC", "SACConfig",
+    "ALGOS", "CHECKPOINT_NAMES", "DDPG", "DDPGConfig", "DDQN", "DDQNConfig", "ReplayBuffer", "SAC", "SAC2019", "SACConfig",
     "TD3", "TD3Config", "evaluate", "load", "make_config", "run_episodes", "summarize", "train",
 ]

@@ -6,14 +6,15 @@ in `CONFIG_RULES`."""
 from __future__ import annotations
 
 import dataclasses
+from typing import Callable
 
 from drlurban.agents.ddpg import DDPG
 from drlurban.agents.ddqn import DDQN
-from drlurban.agents.sac import SAC
+from drlurban.agents.sac2019 import sac_agent
 from drlurban.agents.td3 import TD3
 from drlurban.sim.checks import Rule, choice, flag, integer, number, optional, sequence
 
-ALGOS: dict[str, type] = {"ddqn": DDQN, "td3": TD3, "sac": SAC, "ddpg": DDPG}
+ALGOS: dict[str, Callable] = {"ddqn": DDQN, "td3": TD3, "sac": sac_agent, "ddpg": DDPG}  # sac_agent: SAC or SAC2019 by variant
 
 
 _RATE = number(0, low_open=True)  # a learning rate

@@ -3,7 +3,8 @@ averaging, the Adam constructor and the `Agent` base class (state, saving, obser
 tensors).
 
 The update rules themselves live in one file per algorithm (`ddqn.py`, `td3.py`, `sac.py`,
-`ddpg.py`); this module only holds what would otherwise be copied into each of them.
+`sac2019.py`, `ddpg.py`); this module only holds what would otherwise be copied into each of
+them.
 """
 
 from __future__ import annotations

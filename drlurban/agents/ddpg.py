@@ -1,6 +1,6 @@
 """DDPG from pixels (Lillicrap et al., 2016): the paper's front-view baseline.
 
-Paper (Chen, Yuan, Tomizuka 2019), Sec. III-B and V-A: DDPG "trained directly on the front
+Paper (Chen, Yuan, Tomizuka 2019), Sec. IV-B (DDPG) and VI-A (the baseline): DDPG "trained directly on the front
 view images, with the same input sizes, network architectures, exploration strategies and
 hyper-parameters as in" Lillicrap et al. Their pixel settings, which we follow:
 
@@ -18,21 +18,21 @@ hyper-parameters as in" Lillicrap et al. Their pixel settings, which we follow:
   episode: x <- x - theta x + sigma N(0, I); a = clip(mu_phi(s) + x, -1, 1).
 * Update on a mini-batch (s, a, r, s', d):
 
-      y = r + gamma (1 - d) Q_theta'(s', mu_phi'(s'))                      (paper eq. 5)
+      y = r + gamma (1 - d) Q_theta'(s', mu_phi'(s'))                      (paper eq. 7)
       L(theta) = mean (y - Q_theta(s, a))^2
-      grad_phi J = mean grad_a Q_theta(s, a)|_{a = mu_phi(s)} grad_phi mu_phi(s)   (eq. 6)
-      theta' <- tau theta + (1 - tau) theta',  phi' <- tau phi + (1 - tau) phi'   (eq. 7)
+      grad_phi J = mean grad_a Q_theta(s, a)|_{a = mu_phi(s)} grad_phi mu_phi(s)   (eq. 8)
+      theta' <- tau theta + (1 - tau) theta',  phi' <- tau phi + (1 - tau) phi'   (eq. 9)
 
 Lillicrap et al. stacked 3 frames with an action repeat of 3; the task env repeats each
 action 4 frames (frame skip) and returns one frame, which we feed as is.
 
 Speed: the critic's L2 weight decay shrinks the weights that get no gradient (those of dead
-units) until they are subnormal floats (below 1.2e-38): at 25k updates of the empty-roundabout
-run, half of the critic's first dense layer and 23 % of its first convolution's weights were,
-and CPU arithmetic on subnormals is many times slower (an update of that critic took 219 ms
-instead of 25 ms, one thread). `update` therefore runs with subnormals flushed to zero
-(`torch.set_flush_denormal`, for the calling thread; with one torch thread that is every
-operation of the update), which changes no value of 1.2e-38 or more.
+units) until they are subnormal floats (below 1.2e-38), and CPU arithmetic on subnormals is
+many times slower (how much, and how many of the shipped run's weights were subnormal: the
+README's agents section, measured by `benchmarks/ddpg_subnormals.py`). `update` therefore
+runs with subnormals flushed to zero (`torch.set_flush_denormal`, for the calling thread; with
+one torch thread that is every operation of the update), which changes no value of 1.2e-38
+or more.
 """
 
 from __future__ import annotations
@@ -187,7 +187,7 @@ class DDPG(Agent):
 
     # -- learning -----------------------------------------------------------------------------
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        with subnormals_flushed():  # see the module's docstring: 9x faster once the weights decayed
+        with subnormals_flushed():  # see the module's docstring: subnormal weights slow the critic down
             return self._update(batch)
 
     def _update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -195,7 +195,7 @@ class DDPG(Agent):
         s, a, r, s2, d = batch["obs"], batch["action"], batch["reward"], batch["next_obs"], batch["terminated"]
 
         with torch.no_grad():
-            y = r + c.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target(s2))
+            y = r + c.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target(s2))  # eq. 7
         q = self.critic(s, a)
         loss_q = F.mse_loss(q, y)
         self.optimizers["critic"].zero_grad(set_to_none=True)
@@ -203,13 +203,13 @@ class DDPG(Agent):
         self.optimizers["critic"].step()
 
         self.critic.requires_grad_(False)  # the policy gradient goes to phi only
-        loss_pi = -self.critic(s, self.actor(s)).mean()
+        loss_pi = -self.critic(s, self.actor(s)).mean()  # its gradient is eq. 8's
         self.optimizers["actor"].zero_grad(set_to_none=True)
         loss_pi.backward()
         self.optimizers["actor"].step()
         self.critic.requires_grad_(True)
 
-        polyak_(self.actor_target.parameters(), self.actor.parameters(), c.tau)
+        polyak_(self.actor_target.parameters(), self.actor.parameters(), c.tau)  # eq. 9
         polyak_(self.critic_target.parameters(), self.critic.parameters(), c.tau)
         self.n_updates += 1
         return {"loss_q": loss_q.detach(), "loss_pi": loss_pi.detach(), "q_mean": q.detach().mean()}

@@ -1,6 +1,7 @@
 """Double DQN (van Hasselt et al., 2016) with the paper's Q-weighted exploration.
 
-Paper (Chen, Yuan, Tomizuka 2019), Sec. III-A, IV-B and IV-C:
+Paper (Chen, Yuan, Tomizuka 2019), Sec. IV-A (the algorithm), V-B (the network) and V-C
+(the exploration):
 
 * An online network Q(s, a; theta) and a target network Q(s, a; theta') of the same shape:
   after the (frozen) visual encoding, 5 dense layers, hidden layers from 256 down to 32
@@ -10,7 +11,7 @@ Paper (Chen, Yuan, Tomizuka 2019), Sec. III-A, IV-B and IV-C:
   and Q is regressed onto the Double-DQN target, which selects the next action with the
   online network and evaluates it with the target network:
 
-      y = r + gamma * Q(s', argmax_a' Q(s', a'; theta); theta')           (paper eq. 3)
+      y = r + gamma * Q(s', argmax_a' Q(s', a'; theta); theta')           (paper eq. 5)
       min_theta  sum (y - Q(s, a; theta))^2
 
   (y drops the bootstrap term when s' is terminal.) The paper writes the objective without
@@ -18,17 +19,15 @@ Paper (Chen, Yuan, Tomizuka 2019), Sec. III-A, IV-B and IV-C:
   with the Huber loss (quadratic within 1 of y, linear beyond). Ours does that and clips the
   gradient's norm to 10 before each Adam step (`loss="huber"`, `max_grad_norm=10`, as
   stable-baselines3's DQN). With the plain square (`loss="mse"`, `max_grad_norm=None`) the
-  Q values of our first reproduction runs diverged after about 50k decisions, to tens of
-  times any return an episode can earn (the `ddqn_stability` ablation compares the two).
+  Q values of our first reproduction runs diverged (the README's results; the
+  `ddqn_stability` ablation compares the two).
 * The discount: the paper gives no gamma. Ours is 0.95 for DDQN (TD3 and SAC keep 0.99).
-  With 0.99 DDQN's mean Q kept growing (to about 700 at 200k decisions in dense traffic, twice
-  the discounted return of a whole episode) and its greedy policy stood still where driving on
-  was worth more: a decision of standing costs only (1 - gamma) Q + 0.4 against driving on,
-  about 1 % of Q, so small errors in Q flip the choice. With 0.95 Q stayed near 210 and the
-  evaluations during training from 100k to 200k decisions, same seeds 0-2 and same
-  evaluation episodes, reached entrance / first / second exit in 77 / 48 / 24 % of the
-  episodes against 69 / 40 / 18 % (`scripts/compare_learning_curves.py`; the held-out
-  evaluation seeds were not used to choose). `gamma=0.99` gives the earlier setting.
+  With 0.99 DDQN's mean Q kept growing past the discounted return of a whole episode and its
+  greedy policy stood still where driving on was worth more: a decision of standing costs
+  only (1 - gamma) Q + 0.4 against driving on, a small share of a large Q, so small errors in
+  Q flip the choice; a shorter horizon keeps Q small. The runs that chose 0.95, on the
+  evaluations during training and not on the held-out evaluation seeds, are in the README's
+  results (DDQN; `scripts/compare_learning_curves.py`). `gamma=0.99` gives the earlier setting.
 * The target follows the online network. The paper's DQN paragraph copies theta to theta'
   every tau steps; by default we use the soft update theta' <- tau theta + (1 - tau) theta'
   with tau = 0.005 each step, the authors' later setting. `tau=1.0,
@@ -185,8 +184,8 @@ class DDQN(Agent):
 
     @torch.no_grad()
     def td_target(self, r: torch.Tensor, s2: torch.Tensor, d: torch.Tensor, h: torch.Tensor | None = None) -> torch.Tensor:
-        """y = r + gamma^h (1 - d) Q(s', argmax_a' Q(s', a'; theta); theta'), h = 1 but for
-        n-step transitions (r then sums h rewards, s' is h steps on)."""
+        """y = r + gamma^h (1 - d) Q(s', argmax_a' Q(s', a'; theta); theta') (paper eq. 5 with
+        h = 1; n-step transitions sum h rewards in r, and s' is h steps on)."""
         a_star = self.q(s2).argmax(dim=1, keepdim=True)  # selected by the online network
         discount = self.config.gamma if h is None or self.config.n_step == 1 else self.config.gamma**h
         return r + discount * (1.0 - d) * self.q_target(s2).gather(1, a_star).squeeze(1)  # valued by the target

@@ -1,7 +1,10 @@
-"""Soft Actor-Critic: the 2018 version with a value network (Haarnoja et al., 2018a), as in
-the paper, and the 2019 version (Haarnoja et al., 2018b) for comparison.
+"""Soft Actor-Critic as the paper uses it: the 2018 version, with a soft value network
+(Haarnoja et al., 2018a). The 2019 version (twin target Q, learned temperature; Haarnoja et
+al., 2018b) is `sac2019.SAC2019`. What both share is defined here: their settings
+(`SACConfig`), the `GaussianPolicy`, and `SoftActorCritic` (the policy, the twin Q networks,
+the acting and the Adam step).
 
-Paper (Chen, Yuan, Tomizuka 2019), Sec. III-C and IV-B:
+Paper (Chen, Yuan, Tomizuka 2019), Sec. IV-C (the algorithm) and V-B (the networks):
 
 * Two soft Q networks Q_theta1, Q_theta2, a soft value network V_psi with a target copy
   V_psi', and a Gaussian policy pi_phi. The Q and V networks: after the visual encoding,
@@ -13,28 +16,21 @@ Paper (Chen, Yuan, Tomizuka 2019), Sec. III-C and IV-B:
 
       log pi(a|s) = log N(u; mu, sigma^2) - sum_j log(1 - tanh(u_j)^2),  a = tanh(u)
 
-* Version "2018" (the paper), on a mini-batch (s, a, r, s', d) from D, with a ~ pi_phi(.|s)
-  sampled afresh and min_i Q the smaller of the two Q networks:
+* On a mini-batch (s, a, r, s', d) from D, with a~ = f_phi(eps; s) sampled afresh and
+  min_i Q the smaller of the two Q networks (Haarnoja et al. take the minimum in the value
+  target and the policy loss; the paper writes a single Q_theta):
 
-      V^(s)   = min_i Q_theta_i(s, a~) - alpha log pi_phi(a~|s)                 (paper eq. 11)
-      Q^(s,a) = r + gamma (1 - d) V_psi'(s')                                    (paper eq. 12)
+      V^(s)   = min_i Q_theta_i(s, a~) - alpha log pi_phi(a~|s)                 (paper eq. 13)
+      Q^(s,a) = r + gamma (1 - d) V_psi'(s')                                    (paper eq. 14)
       J_V(psi)     = mean 1/2 (V_psi(s) - V^(s))^2
       J_Q(theta_i) = mean 1/2 (Q_theta_i(s, a) - Q^(s, a))^2
-      J_pi(phi)    = mean [alpha log pi_phi(f_phi(eps; s)|s) - min_i Q_theta_i(s, f_phi(eps; s))]  (eq. 13)
+      J_pi(phi)    = mean [alpha log pi_phi(f_phi(eps; s)|s) - min_i Q_theta_i(s, f_phi(eps; s))]  (eq. 15)
       psi' <- tau psi + (1 - tau) psi'
 
   The paper writes the entropy weight alpha as 1 (reward scale); we keep it explicit,
   `alpha` = 0.2 by default. The three losses use the same sample and the same parameters and
   are stepped together, as in the original implementation: one backward pass, each loss
   reaching only its own network (the policy loss sees Q's weights detached).
-* Version "2019" (`variant="2019"`): no V network; twin target Q networks; a learned alpha.
-
-      a' ~ pi_phi(.|s')
-      Q^(s,a)  = r + gamma (1 - d) [min_i Q_theta'_i(s', a') - alpha log pi_phi(a'|s')]
-      J_alpha  = mean -log(alpha) (log pi_phi(a~|s) + H_target),   H_target = -dim(A)
-      theta'_i <- tau theta_i + (1 - tau) theta'_i
-
-  `alpha` is then the initial temperature.
 """
 
 from __future__ import annotations
@@ -52,7 +48,7 @@ from drlurban.agents.common import Agent, EnsembleMLP, adam, check_unit_box, mlp
 
 @dataclass
 class SACConfig:
-    variant: str = "2018"  # "2018": value network (the paper); "2019": twin target Q, learned alpha
+    variant: str = "2018"  # "2018": value network (the paper, `SAC`); "2019": twin target Q, learned alpha (`SAC2019`)
     hidden_sizes: tuple[int, ...] = (256, 128, 64, 32)  # + the output layer: 5 dense layers
     learning_rate: float = 3e-4
     gamma: float = 0.99
@@ -93,45 +89,29 @@ class GaussianPolicy(nn.Module):
         return torch.tanh(u), log_prob
 
 
-class SAC(Agent):
+class SoftActorCritic(Agent):
+    """What both SAC versions have: the Gaussian policy pi_phi, the twin soft Q networks
+    Q_theta1 and Q_theta2 (one stacked ensemble), one Adam that steps all their losses
+    together, and the acting: greedily tanh(mu_phi(s)); while training, a sample of the
+    policy, which is SAC's exploration (the paper adds no noise to it). Each version builds
+    the rest of its networks and its update."""
+
     name = "sac"
     Config = SACConfig
-    loss_names = ("loss_q", "loss_v", "loss_pi", "loss_alpha", "alpha", "entropy")
+    variant = ""  # the `SACConfig.variant` of each version
 
     def __init__(self, observation_space, action_space, config: SACConfig | None = None, seed: int = 0, device: str = "cpu"):
-        super().__init__(observation_space, action_space, config, seed, device)
+        super().__init__(observation_space, action_space, config if config is not None else SACConfig(variant=self.variant), seed, device)
         c = self.config
+        if c.variant != self.variant:  # it would be saved, and loaded again, as the other version
+            raise ValueError(f"{type(self).__name__} is SAC {self.variant}, got a config of variant {c.variant!r}; "
+                             "ALGOS['sac'] builds the agent of a config's variant")
         check_unit_box(action_space)
-        if c.variant not in ("2018", "2019"):
-            raise ValueError(f"variant must be '2018' or '2019', got {c.variant!r}")
-        n_obs, n_act = int(np.prod(observation_space.shape)), int(np.prod(action_space.shape))
+        self.n_obs, self.n_act = int(np.prod(observation_space.shape)), int(np.prod(action_space.shape))
         h = tuple(c.hidden_sizes)
+        self.policy = GaussianPolicy(self.n_obs, h, self.n_act, c.log_std_min, c.log_std_max).to(self.device)  # pi_phi
+        self.q = EnsembleMLP(2, (self.n_obs + self.n_act, *h, 1)).to(self.device)  # Q_theta1 and Q_theta2, stacked
 
-        self.policy = GaussianPolicy(n_obs, h, n_act, c.log_std_min, c.log_std_max).to(self.device)
-        self.q = EnsembleMLP(2, (n_obs + n_act, *h, 1)).to(self.device)
-        self.nets.update(dict(policy=self.policy, q=self.q))
-        groups = [{"params": self.policy.parameters()}, {"params": self.q.parameters()}]
-        if c.variant == "2018":
-            self.v = mlp((n_obs, *h, 1)).to(self.device)
-            self.v_target = mlp((n_obs, *h, 1)).to(self.device)
-            self.v_target.load_state_dict(self.v.state_dict())
-            self.v_target.requires_grad_(False)
-            self.nets.update(dict(v=self.v, v_target=self.v_target))
-            groups.append({"params": self.v.parameters()})
-            self._online, self._target = list(self.v.parameters()), list(self.v_target.parameters())
-        else:
-            self.q_target = EnsembleMLP(2, (n_obs + n_act, *h, 1)).to(self.device)
-            self.q_target.load_state_dict(self.q.state_dict())
-            self.q_target.requires_grad_(False)
-            self.log_alpha = nn.Parameter(torch.tensor(math.log(c.alpha), device=self.device))
-            self.nets.update(dict(q_target=self.q_target))
-            self.nets.register_parameter("log_alpha", self.log_alpha)
-            groups.append({"params": [self.log_alpha]})
-            self.target_entropy = -float(n_act) if c.target_entropy is None else c.target_entropy
-            self._online, self._target = list(self.q.parameters()), list(self.q_target.parameters())
-        self.optimizers["adam"] = adam(groups, lr=c.learning_rate)
-
-    # -- acting -------------------------------------------------------------------------------
     @torch.no_grad()
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
         x, single = self.obs_tensor(obs)
@@ -144,63 +124,61 @@ class SAC(Agent):
         return a[0] if single else a
 
     def explore(self, obs, step: int, episode_step: int) -> np.ndarray:
-        # the stochastic policy is the exploration strategy
         return self.act(obs, deterministic=False)
 
-    # -- learning -----------------------------------------------------------------------------
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        if self.config.variant == "2018":
-            losses = self.losses_2018(batch)
-        else:
-            losses = self.losses_2019(batch)
+    def adam_step(self, total_loss: torch.Tensor) -> None:
+        """One Adam step on the sum of the losses: one backward pass, each loss reaching only
+        its own network."""
         opt = self.optimizers["adam"]
         opt.zero_grad(set_to_none=True)
-        losses["total"].backward()
+        total_loss.backward()
         opt.step()
-        polyak_(self._target, self._online, self.config.tau)
-        self.n_updates += 1
-        return {k: v.detach() for k, v in losses.items() if k != "total"}
 
-    def losses_2018(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+
+class SAC(SoftActorCritic):
+    """SAC 2018, the paper's: the twin soft Q networks, a soft value network V_psi and its
+    target V_psi', the Gaussian policy pi_phi."""
+
+    variant = "2018"
+    loss_names = ("loss_q", "loss_v", "loss_pi", "entropy")
+
+    def __init__(self, observation_space, action_space, config: SACConfig | None = None, seed: int = 0, device: str = "cpu"):
+        super().__init__(observation_space, action_space, config, seed, device)  # pi_phi, Q_theta1, Q_theta2
+        h = tuple(self.config.hidden_sizes)
+        self.v = mlp((self.n_obs, *h, 1)).to(self.device)  # V_psi
+        self.v_target = mlp((self.n_obs, *h, 1)).to(self.device)  # V_psi'
+        self.v_target.load_state_dict(self.v.state_dict())
+        self.v_target.requires_grad_(False)
+        self.nets.update(dict(policy=self.policy, q=self.q, v=self.v, v_target=self.v_target))
+        self.optimizers["adam"] = adam(
+            [{"params": self.policy.parameters()}, {"params": self.q.parameters()}, {"params": self.v.parameters()}],
+            lr=self.config.learning_rate,
+        )
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        losses = self.losses(batch)
+        self.adam_step(losses["loss_q"] + losses["loss_v"] + losses["loss_pi"])
+        polyak_(self.v_target.parameters(), self.v.parameters(), self.config.tau)  # psi' <- tau psi + (1 - tau) psi'
+        self.n_updates += 1
+        return {k: v.detach() for k, v in losses.items()}
+
+    def losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """J_Q(theta_1) + J_Q(theta_2), J_V(psi) and J_pi(phi) on one mini-batch (one policy
+        sample a state), and the policy's entropy estimate -mean log pi_phi(a~|s)."""
         c = self.config
         s, a, r = batch["obs"].flatten(1), batch["action"], batch["reward"]
         s2, d = batch["next_obs"].flatten(1), batch["terminated"]
         alpha = c.alpha
 
-        a_new, log_pi = self.policy.sample(s, self.generator)  # a~ = f_phi(eps; s)
-        q_new = self.q(torch.cat([s, a_new], dim=1), detach=True).squeeze(-1).min(dim=0).values
-        v_hat = (q_new - alpha * log_pi).detach()  # V^(s)
+        a_pi, log_pi = self.policy.sample(s, self.generator)  # a~ = f_phi(eps; s)
+        qf1_pi, qf2_pi = self.q(torch.cat([s, a_pi], dim=1), detach=True).squeeze(-1)  # Q's weights detached
+        min_qf_pi = torch.min(qf1_pi, qf2_pi)  # min_i Q_theta_i(s, a~)
+        v_hat = (min_qf_pi - alpha * log_pi).detach()  # V^(s)  (eq. 13)
         with torch.no_grad():
-            q_hat = r + c.gamma * (1.0 - d) * self.v_target(s2).squeeze(-1)  # Q^(s, a)
+            q_hat = r + c.gamma * (1.0 - d) * self.v_target(s2).squeeze(-1)  # Q^(s, a)  (eq. 14)
 
-        q = self.q(torch.cat([s, a], dim=1)).squeeze(-1)  # (2, B)
+        q = self.q(torch.cat([s, a], dim=1)).squeeze(-1)  # Q_theta1(s, a), Q_theta2(s, a): shape (2, B)
         loss_q = 0.5 * ((q - q_hat) ** 2).mean(dim=1).sum()  # J_Q(theta_1) + J_Q(theta_2)
         loss_v = 0.5 * ((self.v(s).squeeze(-1) - v_hat) ** 2).mean()  # J_V(psi)
-        loss_pi = (alpha * log_pi - q_new).mean()  # J_pi(phi)
-        zero = torch.zeros((), device=s.device)
-        return {
-            "total": loss_q + loss_v + loss_pi, "loss_q": loss_q, "loss_v": loss_v, "loss_pi": loss_pi,
-            "loss_alpha": zero, "alpha": zero + alpha, "entropy": -log_pi.mean(),
-        }
-
-    def losses_2019(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        c = self.config
-        s, a, r = batch["obs"].flatten(1), batch["action"], batch["reward"]
-        s2, d = batch["next_obs"].flatten(1), batch["terminated"]
-        alpha = self.log_alpha.exp().detach()
-
-        with torch.no_grad():
-            a2, log_pi2 = self.policy.sample(s2, self.generator)  # a' ~ pi_phi(.|s')
-            q2 = self.q_target(torch.cat([s2, a2], dim=1)).squeeze(-1).min(dim=0).values
-            q_hat = r + c.gamma * (1.0 - d) * (q2 - alpha * log_pi2)
-        a_new, log_pi = self.policy.sample(s, self.generator)
-        q_new = self.q(torch.cat([s, a_new], dim=1), detach=True).squeeze(-1).min(dim=0).values
-
-        q = self.q(torch.cat([s, a], dim=1)).squeeze(-1)
-        loss_q = 0.5 * ((q - q_hat) ** 2).mean(dim=1).sum()
-        loss_pi = (alpha * log_pi - q_new).mean()
-        loss_alpha = -(self.log_alpha * (log_pi.detach() + self.target_entropy)).mean()
-        return {
-            "total": loss_q + loss_pi + loss_alpha, "loss_q": loss_q, "loss_v": torch.zeros_like(loss_q),
-            "loss_pi": loss_pi, "loss_alpha": loss_alpha, "alpha": alpha, "entropy": -log_pi.mean(),
-        }
+        loss_pi = (alpha * log_pi - min_qf_pi).mean()  # J_pi(phi)  (eq. 15)
+        return {"loss_q": loss_q, "loss_v": loss_v, "loss_pi": loss_pi, "entropy": -log_pi.mean()}

@@ -1,6 +1,7 @@
 """TD3, Twin Delayed DDPG (Fujimoto et al., 2018), with the paper's exploration noise.
 
-Paper (Chen, Yuan, Tomizuka 2019), Sec. III-B, IV-B and IV-C:
+Paper (Chen, Yuan, Tomizuka 2019), Sec. IV-B (the algorithm), V-B (the networks) and V-C
+(the exploration):
 
 * A policy pi_phi and two Q networks Q_theta1, Q_theta2, with target copies phi', theta'_i.
 * Policy: after the visual encoding, dense layers of 64, 200 and 20 units, each followed by
@@ -15,8 +16,8 @@ Paper (Chen, Yuan, Tomizuka 2019), Sec. III-B, IV-B and IV-C:
       y  = r + gamma (1 - d) min_i Q_theta'_i(s', a~)                 clipped double Q
       theta_i <- argmin  sum (y - Q_theta_i(s, a))^2
       every `policy_delay` updates (delayed policy and target updates):
-          grad_phi J = mean  grad_a Q_theta1(s, a)|_{a = pi_phi(s)} grad_phi pi_phi(s)
-          theta'_i <- tau theta_i + (1 - tau) theta'_i,   phi' <- tau phi + (1 - tau) phi'
+          grad_phi J = mean  grad_a Q_theta1(s, a)|_{a = pi_phi(s)} grad_phi pi_phi(s)   (paper eq. 8)
+          theta'_i <- tau theta_i + (1 - tau) theta'_i,   phi' <- tau phi + (1 - tau) phi'  (eq. 9)
 
   The critic steps first and the policy gradient uses the updated Q_theta1, as in
   Algorithm 1. The batch-norm running statistics of the target policy are copied from the
@@ -88,6 +89,11 @@ def policy_network(n_obs: int, hidden, n_actions: int, negative_slope: float) ->
     return nn.Sequential(*layers)
 
 
+def running_statistics(net: nn.Module) -> list[torch.Tensor]:
+    """The batch-norm running means and variances of `net`."""
+    return [b for n, b in net.named_buffers() if "running" in n]
+
+
 class TD3(Agent):
     name = "td3"
     Config = TD3Config
@@ -120,10 +126,6 @@ class TD3(Agent):
         self.optimizers["adam"] = adam(
             [{"params": self.policy.parameters(), "lr": c.policy_lr}, {"params": self.q.parameters(), "lr": c.q_lr}]
         )
-        self._online = [*self.policy.parameters(), *self.q.parameters()]
-        self._target = [*self.policy_target.parameters(), *self.q_target.parameters()]
-        self._bn_online = [b for n, b in self.policy.named_buffers() if "running" in n]
-        self._bn_target = [b for n, b in self.policy_target.named_buffers() if "running" in n]
 
     # -- acting -------------------------------------------------------------------------------
     @torch.no_grad()
@@ -159,11 +161,12 @@ class TD3(Agent):
         with torch.no_grad():
             eps = torch.randn(a.shape, generator=self.generator, device=a.device) * c.target_policy_noise
             a2 = (self.policy_target(s2) + eps.clamp(-c.target_noise_clip, c.target_noise_clip)).clamp(-1.0, 1.0)
-            q2 = self.q_target(torch.cat([s2, a2], dim=1)).squeeze(-1)  # (2, B)
-            y = r + c.gamma * (1.0 - d) * q2.min(dim=0).values
+            qf1_next, qf2_next = self.q_target(torch.cat([s2, a2], dim=1)).squeeze(-1)  # Q_theta'_i(s', a~)
+            min_qf_next = torch.min(qf1_next, qf2_next)  # clipped double Q: min_i Q_theta'_i(s', a~)
+            y = r + c.gamma * (1.0 - d) * min_qf_next
 
-        q = self.q(torch.cat([s, a], dim=1)).squeeze(-1)  # Q_theta1(s, a), Q_theta2(s, a)
-        loss_q = ((q - y) ** 2).mean(dim=1).sum()
+        q = self.q(torch.cat([s, a], dim=1)).squeeze(-1)  # Q_theta1(s, a), Q_theta2(s, a): shape (2, B)
+        loss_q = ((q - y) ** 2).mean(dim=1).sum()  # the two critics' regressions onto y, summed
         opt.zero_grad(set_to_none=True)
         loss_q.backward()
         opt.step()
@@ -174,12 +177,13 @@ class TD3(Agent):
             self.policy.train()
             a_pi = self.policy(s)
             self.policy.eval()
-            # J(phi) = -mean Q_theta1(s, pi_phi(s)); Q's weights detached: the gradient reaches phi only
+            # J(phi) = -mean Q_theta1(s, pi_phi(s)) (eq. 8); Q's weights detached: the gradient reaches phi only
             loss_pi = -self.q(torch.cat([s, a_pi], dim=1), detach=True, members=slice(0, 1)).mean()
             opt.zero_grad(set_to_none=True)
             loss_pi.backward()
             opt.step()
-            polyak_(self._target, self._online, c.tau)
-            polyak_(self._bn_target, self._bn_online, 1.0)
+            polyak_(self.policy_target.parameters(), self.policy.parameters(), c.tau)  # phi' <- tau phi + (1 - tau) phi'
+            polyak_(self.q_target.parameters(), self.q.parameters(), c.tau)  # theta'_i <- tau theta_i + (1 - tau) theta'_i
+            polyak_(running_statistics(self.policy_target), running_statistics(self.policy), 1.0)  # copied
             out["loss_pi"] = loss_pi.detach()
         return out
