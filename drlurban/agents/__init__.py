@@ -14,7 +14,9 @@ from drlurban.agents.buffer import ReplayBuffer
 from drlurban.agents.ddpg import DDPG, DDPGConfig
 from drlurban.agents.ddqn import DDQN, DDQNConfig
 from drlurban.agents.algorithms import ALGOS, make_config
-from drlurban.agents.loop import CHECKPOINT_NAMES, evaluate, load, run_episodes, summarize, train
+from drlurban.agents.agent_file import load
+from drlurban.agents.evaluation import CHECKPOINT_NAMES, evaluate, run_episodes, summarize
+from drlurban.agents.loop import train
 from drlurban.agents.sac import SAC, SACConfig
 from drlurban.agents.sac2019 import SAC2019
 from drlurban.agents.td3 import TD3, TD3Config

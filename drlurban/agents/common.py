@@ -176,16 +176,9 @@ class Agent:
         self.n_updates = state["n_updates"]
         self.load_extra_state(state["extra"])
 
-    def save(self, path) -> None:
-        """The weights and what is needed to rebuild the agent; read back with
-        `drlurban.agents.load(path)`."""
-        torch.save(
-            {
-                "algo": self.name,
-                "config": asdict(self.config),
-                "observation_space": self.observation_space,
-                "action_space": self.action_space,
-                "nets": self.nets.state_dict(),
-            },
-            path,
-        )
+    def save(self, path, step: int | None = None) -> None:
+        """The weights and what is needed to rebuild the agent, as plain data
+        (`drlurban.agents.agent_file`); read back with `drlurban.agents.load(path)`."""
+        from drlurban.agents import agent_file
+
+        agent_file.save(self, path, step=step)
