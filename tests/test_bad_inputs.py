@@ -218,6 +218,7 @@ CLI_BAD = [
     (["train-vae", "--data", "d", "--out", "o", "--lr", "-1"], "--lr"), (["train-vae", "--data", "d", "--out", "o", "--lr", "nan"], "--lr"),
     (["train-vae", "--data", "d", "--out", "o", "--lr", "inf"], "--lr"),
     (["train-vae", "--data", "d", "--out", "o", "--max-images", "0"], "--max-images"),
+    (["train-vae", "--data", "d", "--out", "o", "--threads", "0"], "--threads"),
     (["collect-birdview", "--out", "o", "--noise", "-1"], "--noise"), (["collect-birdview", "--out", "o", "--noise", "nan"], "--noise"),
     (["collect-birdview", "--out", "o", "--n", "0"], "--n"), (["collect-birdview", "--out", "o", "--birdview", "[1]"], "--birdview"),
     (["collect-birdview", "--out", "o", "--birdview", "{bad"], "--birdview"),

@@ -34,7 +34,7 @@ def add_parsers(commands) -> None:
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for the forward pass (weights, optimiser and loss stay float32)")
     p.add_argument("--channels-last", action="store_true", help="NHWC memory layout for the model and the batches")
-    p.add_argument("--threads", type=int, default=None, help="torch threads for this run (default: torch's own)")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch threads for this run (default: torch's own)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.set_defaults(func=_train)
 
