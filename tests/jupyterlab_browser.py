@@ -82,15 +82,17 @@ class JupyterLab:
 def jupyterlab_server(repo: Path, notebooks: list[str], start_timeout: float = 90):
     with tempfile.TemporaryDirectory(prefix="drlurban-lab-") as tmp:
         tmp = Path(tmp)
-        root, settings, workspaces, runtime = (tmp / n for n in ("root", "settings", "workspaces", "runtime"))
-        for folder in (root, settings, workspaces, runtime):
+        root, settings, workspaces, runtime, config = (
+            tmp / n for n in ("root", "settings", "workspaces", "runtime", "config"))
+        for folder in (root, settings, workspaces, runtime, config):
             folder.mkdir()
         _mirror(repo, root, notebooks)
         for name, values in LAB_SETTINGS.items():
             (settings / name).parent.mkdir(parents=True, exist_ok=True)
             (settings / name).write_text(json.dumps(values))
         port, token = free_port(), secrets.token_hex(16)
-        env = dict(os.environ, CI="true", JUPYTER_RUNTIME_DIR=str(runtime))
+        # the user's own Jupyter configuration (a password, another root) left out
+        env = dict(os.environ, CI="true", JUPYTER_RUNTIME_DIR=str(runtime), JUPYTER_CONFIG_DIR=str(config))
         log = tmp / "jupyterlab.log"
         command = [sys.executable, "-m", "jupyterlab", "--no-browser", "--ServerApp.ip=127.0.0.1",
                    f"--ServerApp.port={port}", "--ServerApp.port_retries=0", "--ServerApp.allow_root=True",
@@ -191,11 +193,18 @@ class JupyterPage:
                 raise AssertionError(f"waited {timeout:.0f} s for {what}; notebook state: {state}")
             self.page.wait_for_timeout(500)
 
+    def menu(self, top: str, item: str):
+        self.page.locator(".lm-MenuBar-itemLabel", has_text=top).first.click()
+        self.page.locator(".lm-Menu-item:visible", has_text=item).first.click()
+
     def run_all(self, timeout: float = 300):
-        """Run > Run All Cells in the menu bar; returns the state once every code cell has run
-        (or one has failed) and the kernel is idle again."""
-        self.page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
-        self.page.locator(".lm-Menu-item:visible", has_text="Run All Cells").first.click()
+        """Edit > Clear Outputs of All Cells (outputs saved in the file can't pass for this
+        run's), then Run > Run All Cells; returns the state once every code cell has run (or
+        one has failed) and the kernel is idle again."""
+        self.menu("Edit", "Clear Outputs of All Cells")
+        self.wait(lambda s: all(c["execution_count"] is None and not c["outputs"] for c in s["cells"]),
+                  10, "the outputs to clear")
+        self.menu("Run", "Run All Cells")
 
         def done(state):
             if state is None or state["kernel"] != "idle":
