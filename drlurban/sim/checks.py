@@ -1,8 +1,8 @@
 """Rules for settings, checked where they enter: type, range and finiteness.
 
 A `Rule` says what a setting accepts, in words for the error message, and tests a value:
-`rule.check("reward.speed_limit", value)` raises ValueError("reward.speed_limit must be None
-or a finite number > 0 (m/s), got nan"). The env's settings (`drlurban.task.env`), the
+`rule.check("reward.speed_limit", nan)` raises ValueError("reward.speed_limit must be None
+(no fold) or a finite number > 0 (m/s), got nan"). The env's settings (`drlurban.task.env`), the
 traffic (`drlurban.sim.scene.TrafficConfig`), the reward and the agents' configs
 (`drlurban.agents.algorithms`) each keep one table of rules, a rule per setting; the command
 lines use the argparse types at the end (`positive_int`, ...), so that argparse names the
