@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from drlurban.agents import agent_file
-from drlurban.agents.algorithms import ALGOS, make_config
+from drlurban.agents.algorithms import ALGOS, load, make_config
 
 
 def convert(path: Path) -> str:
@@ -32,7 +32,7 @@ def convert(path: Path) -> str:
     agent = ALGOS[algo](old["observation_space"], old["action_space"], make_config(algo, old["config"]))
     agent.nets.load_state_dict(old["nets"])
     agent_file.save(agent, path)
-    new = agent_file.load(path)
+    new = load(path)
     assert new.observation_space == old["observation_space"] and new.action_space == old["action_space"]
     assert all(torch.equal(new.nets.state_dict()[k], v) for k, v in old["nets"].items())
     return f"converted ({algo})"

@@ -69,8 +69,10 @@ def test_imports_point_down_the_pipeline():
             continue
         for target in targets:
             target_stage = stage_of(target)
+            if target == "drlurban":
+                continue  # the root's attributes (__version__): it imports only the task registry, no cycle
             if target_stage is None:
-                upward.append(f"{module} imports {target} (the package root or its command line)")
+                upward.append(f"{module} imports {target} (the package's command line)")
             elif STAGES.index(target_stage) > STAGES.index(stage):
                 upward.append(f"{module} ({stage}) imports {target} ({target_stage})")
     assert upward == []

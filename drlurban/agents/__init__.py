@@ -14,7 +14,7 @@ from drlurban.agents.buffer import ReplayBuffer
 from drlurban.agents.ddpg import DDPG, DDPGConfig
 from drlurban.agents.ddqn import DDQN, DDQNConfig
 from drlurban.agents.algorithms import ALGOS, make_config
-from drlurban.agents.agent_file import load
+from drlurban.agents.algorithms import load
 from drlurban.agents.evaluation import CHECKPOINT_NAMES, evaluate, run_episodes, summarize
 from drlurban.agents.loop import train
 from drlurban.agents.sac import SAC, SACConfig

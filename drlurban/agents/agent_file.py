@@ -10,6 +10,7 @@ agent cannot run their code. It holds
     step: the decision at which it was saved (None when unknown),
     nets: the networks' state_dict (tensors).
 
+`drlurban.agents.load` (in `algorithms`, beside the agents it builds) reads one back.
 Files of the earlier format (a pickled gymnasium space inside) are refused with a message
 that says how to convert a file you trust (`scripts/convert_agent_files.py`).
 """
@@ -100,18 +101,3 @@ def read(path) -> dict:
         raise ValueError(f"{path} has agent format version {data.get('format_version')!r}; this drlurban reads "
                          f"version {FORMAT_VERSION}")
     return data
-
-
-def load(path, device: str = "cpu"):
-    """The agent saved at `path` (a model.pt, or a run directory), ready for
-    `agent.act(obs, deterministic=True)`."""
-    from drlurban.agents.algorithms import ALGOS, make_config
-
-    data = read(path)
-    algo = data["algo"]
-    if algo not in ALGOS:
-        raise ValueError(f"{path} holds an agent of unknown algorithm {algo!r}; accepted: {sorted(ALGOS)}")
-    agent = ALGOS[algo](space_from_plain(data["observation_space"]), space_from_plain(data["action_space"]),
-                        make_config(algo, data["config"]), device=device)
-    agent.nets.load_state_dict(data["nets"])
-    return agent

@@ -1,4 +1,5 @@
-"""The agents by name, and their settings: `ALGOS[name]` is the agent class, and
+"""The agents by name, their settings, and a saved one read back: `ALGOS[name]` builds the
+agent (its class, or for SAC the class of the config's variant), `load(path)` a saved agent, and
 `make_config(name, overrides)` its config dataclass (the paper's defaults, updated by a dict
 of overrides as `--set KEY=VALUE` and config.json give them), every field checked by its rule
 in `CONFIG_RULES`."""
@@ -8,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
+from drlurban.agents import agent_file
 from drlurban.agents.ddpg import DDPG
 from drlurban.agents.ddqn import DDQN
 from drlurban.agents.sac2019 import sac_agent
@@ -134,3 +136,16 @@ def _like(default, value):
     if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     return value
+
+
+def load(path, device: str = "cpu"):
+    """The agent saved at `path` (a model.pt, or a run directory), ready for
+    `agent.act(obs, deterministic=True)`."""
+    data = agent_file.read(path)
+    algo = data["algo"]
+    if algo not in ALGOS:
+        raise ValueError(f"{path} holds an agent of unknown algorithm {algo!r}; accepted: {sorted(ALGOS)}")
+    agent = ALGOS[algo](agent_file.space_from_plain(data["observation_space"]), agent_file.space_from_plain(data["action_space"]),
+                        make_config(algo, data["config"]), device=device)
+    agent.nets.load_state_dict(data["nets"])
+    return agent

@@ -21,7 +21,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from drlurban.agents import agent_file, run_folder
+from drlurban.agents import run_folder
+from drlurban.agents.algorithms import load
 from drlurban.agents.envs import EnvSpec, env_factory, prepare
 from drlurban.task.vocabulary import CHECKPOINTS, EVALUATION_DURING_TRAINING, TEST, episode_seed
 
@@ -126,7 +127,7 @@ def evaluate(agent_path, env: EnvSpec | None = None, episodes: int = 50, seed: i
 
 
 def _evaluate(agent_path: Path, env, episodes, seed, stream, env_kwargs, csv_path, deterministic, device) -> dict:
-    agent = agent_file.load(run_folder.model_path(agent_path) if agent_path.is_dir() else agent_path, device=device)
+    agent = load(run_folder.model_path(agent_path) if agent_path.is_dir() else agent_path, device=device)
     if env is None:
         settings_path = (agent_path if agent_path.is_dir() else agent_path.parent) / "config.json"
         if not settings_path.exists():

@@ -56,7 +56,7 @@ from drlurban.agents.algorithms import ALGOS, make_config
 from drlurban.agents.buffer import NStepTransitions, ReplayBuffer
 from drlurban.agents.envs import EnvSpec, env_factory, prepare, random_action
 from drlurban.agents.evaluation import evaluate, run_episodes, summarize, torch_threads  # noqa: F401  (re-exported)
-from drlurban.agents.agent_file import load  # noqa: F401  (re-exported)
+from drlurban.agents.algorithms import load  # noqa: F401  (re-exported)
 from drlurban.agents.run_folder import BUFFER_FIELDS, ProgressLog, RunFolder
 from drlurban.task.vocabulary import CHECKPOINTS, TRAINING, episode_seed
 

@@ -57,7 +57,7 @@ def run_episode(scenario: str = "dense", seed: int = 0, agent_path: Path | None 
 def _run_episode(scenario, seed, agent_path, max_decisions):
     kwargs = {"scenario": scenario, "render_mode": "rgb_array"}
     if agent_path is not None:
-        from drlurban.agents.agent_file import load
+        from drlurban.agents.algorithms import load
 
         agent = load(agent_path)
         folder = agent_path if agent_path.is_dir() else agent_path.parent
