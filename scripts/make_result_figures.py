@@ -7,7 +7,7 @@ docs/learning_curves.png: the evaluation return of each algorithm over training,
 draws it (data/results; dashed: data/checkpoint_returns.json);
 docs/learning_curves_empty.png: the same on the empty roundabout, with the DDPG front-view
 baseline;
-docs/ablations.png: each comparison of data/ablations.
+docs/ablations.png: each comparison of data/ablations, on the stream its runs were scored on.
 Nothing is trained or evaluated here: the figures draw the shipped files.
 """
 
@@ -40,7 +40,8 @@ def main() -> None:
     labels = list(dict.fromkeys(table["label"]))
     fig, axes = plt.subplots(1, len(labels), figsize=(4.5 * len(labels), 3.6), squeeze=False)
     plots.success_bars(table, axes)
-    fig.suptitle("Share of evaluation episodes reaching each checkpoint, dense traffic (95 % intervals)")
+    fig.suptitle("Share of test episodes reaching each checkpoint, dense traffic "
+                 "(95 % intervals: two-level bootstrap over seeds and episodes)")
     fig.tight_layout()
     fig.savefig(DOCS / "success_table.png", dpi=80)
 
@@ -61,8 +62,8 @@ def main() -> None:
 
     ablations = summary_table(ROOT / "data" / "ablations")
     if not ablations.empty:
-        comparisons = list(dict.fromkeys(ablations["comparison"]))
-        fig, axes = plt.subplots(len(comparisons), 1, figsize=(9, 2.4 * len(comparisons)), squeeze=False)
+        panels = len(set(zip(ablations["comparison"], ablations["stream"])))
+        fig, axes = plt.subplots(panels, 1, figsize=(9, 2.4 * panels), squeeze=False)
         plots.ablation_bars(ablations, axes, {c: q for c, (q, _) in COMPARISONS.items()})
         fig.tight_layout()
         fig.savefig(DOCS / "ablations.png", dpi=80)

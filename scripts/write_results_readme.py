@@ -31,12 +31,57 @@ smaller budget is trained on from its checkpoint (in `runs/reproduce/full/`) whe
 asks for a larger one, and replaced once its new results are complete; so a run's learning
 curve may span several commands, and its row below names the last.
 
-Each folder holds the learning curve (`progress.csv`), one row per evaluation episode
+Each folder holds the learning curve (`progress.csv`), one row per test episode
 (`episodes.csv`), the agent (`model.pt`), its settings (`config.json`) and `summary.json`
 (success at each checkpoint, termination causes, collision kinds, the command). The paper's
 settings throughout (each agent's defaults are in its `config.json`); the plan's budget is
-200 000 decisions a run. Training seeds: the job's seed; evaluation: 50 episodes on env
-seeds derived from 10000 + the job's seed, which no training or tuning run used.
+200 000 decisions a run.
+
+## Episode streams
+
+Three disjoint streams of episodes (`drlurban/task/vocabulary.py`): training (a run's own
+episodes and its evaluations during training, on the job's seed), validation (stream 2 on the
+job's seed: every choice of settings, variants, ablation comparisons and which saved agent is
+published) and test (stream 1 on 10000 + the job's seed: this table only). The tables below
+are of the test episodes, 50 a run.
+
+Which earlier decisions read these test episodes. The streams were defined after the shipped
+runs, and before that the test episodes were the only held-out ones; so:
+- DDQN's first runs, with discrete steering of ±0.2 rad and the plain squared TD error, were
+  scored on them (they hardly passed the first exit), and that result led to both changes
+  (±0.3 rad, the Huber loss); the changes were checked with the route follower and on the
+  Q values during training, not on these episodes.
+- The gamma-0.99 DDQN runs were scored and published on them before gamma 0.95 replaced 0.99.
+  The choice itself was made on the evaluations during training (the README's DDQN paragraph
+  has both sets of numbers), but the test numbers of 0.99 had been read.
+- Every shipped ablation run (`data/ablations/`) was scored on them; no default was changed on
+  an ablation's account, but their numbers were read. The ablations are now scored on the
+  validation stream, and the shipped ones are to be trained again (`data/ablations/README.md`).
+- The DDQN variants tried and not kept (five steering levels, the velocity-aware bird-view,
+  the squared error with gamma 0.95, the dueling head, 3-step targets) were compared on the
+  evaluations during training, not on these episodes.
+
+## Intervals and the comparison with the paper
+
+A single run's share has its Wilson interval; a share pooled over seeds has a two-level
+bootstrap interval (resample the seeds, then the episodes within each drawn seed; 10 000
+resamples; `drlurban/experiments/statistics.py`). "vs paper" says whether ours is above, below
+or not distinguishable from the paper's share at 95 %, by a bootstrap of the difference: our
+two-level resample minus a resample of the paper's 50 trials, two-sided. The paper scored one
+trained model, so its spread between seeds is not in the test, and its 0 % cells have no spread
+at all. How many seeds a comparison needs: `power.md` (`python scripts/power.py`).
+
+## The selected agent and the last one
+
+From now on a run saves its agent every 20 000 decisions, and after training the agents saved
+in the last half (at or after 100 000 of 200 000 decisions, the last one included) are scored
+on 50 validation episodes each; the one with the highest goal share is published as
+`model.pt` (ties: the higher share at the checkpoint before it, from the desired exit back to
+the entrance; then the later agent). It is scored on the test episodes once, and so is the last
+agent, beside it (`last_episodes.csv`, `summary.json`'s `last`; the candidates' validation
+scores in its `selection`). This rule was written before any test number of such a run
+existed. The shipped runs saved no agent during training, so they show their last agent only
+("last" in the tables).
 """
 
 KINDS = """Collision kinds: rear_end = our car ran into a car ahead going its way; hit_from_behind;

@@ -71,13 +71,13 @@ def test_every_variant_makes_its_env(name):
             assert env.unwrapped.config[key] == value
 
 
-def fake_run(folder, algo, variant, seed, checkpoints, collisions):
+def fake_run(folder, algo, variant, seed, checkpoints, collisions, stream=None):
     run = folder / f"{algo}-dense-{variant}-s{seed}"
     run.mkdir()
     pd.DataFrame({"checkpoint": checkpoints}).to_csv(run / "episodes.csv", index=False)
     summary = {"job": {"algo": algo, "scenario": "dense", "seed": seed, "steps": 20_000, "variant": variant},
                "return_mean": 100.0 * seed, "terminations": {"goal": int(np.sum(np.array(checkpoints) == 5)), "collision": sum(collisions.values())},
-               "collision_kinds": collisions}
+               "collision_kinds": collisions} | ({} if stream is None else {"stream": stream})
     (run / "summary.json").write_text(json.dumps(summary))
 
 
@@ -97,3 +97,19 @@ def test_summary_pairs_each_variant_with_the_paper_setting(tmp_path):
     assert "### frame_skip" in text and "| sac-base (paper) | 2 | 20,000 | 100% [100%, 100%]" in text
     header, rule = text.splitlines()[2:4]
     assert header.count("|") == rule.count("|")  # a well-formed markdown table
+
+
+def test_the_ablations_are_scored_on_validation_and_compared_on_one_stream_only(tmp_path):
+    assert {job.stream for job in plan()} == {"validation"}
+    fake_run(tmp_path, "sac", "base", 0, [5] * 3 + [1] * 7, {"side": 1})  # names no stream: scored on test
+    fake_run(tmp_path, "sac", "k10", 0, [1] * 10, {"side": 10}, stream="validation")
+    assert summary_table(tmp_path).empty  # one variant on each stream: nothing to compare
+    fake_run(tmp_path, "sac", "k1", 0, [2] * 10, {}, stream="validation")
+    table = summary_table(tmp_path)
+    assert list(table.variant) == ["sac-k1", "sac-k10"] and set(table.stream) == {"validation"}
+    fake_run(tmp_path, "sac", "k1", 1, [2] * 10, {}, stream="validation")
+    fake_run(tmp_path, "sac", "k10", 1, [0, 1] * 5, {}, stream="test")
+    table = summary_table(tmp_path).set_index(["stream", "variant"])
+    assert table.loc[("validation", "sac-k1"), "seeds"] == 2 and table.loc[("validation", "sac-k10"), "seeds"] == 1
+    assert table.loc[("test", "sac-base"), "seeds"] == 1 and table.loc[("test", "sac-k10"), "entrance"] == 0.5
+    assert "(validation episodes)" in format_summary(table.reset_index()) and "(test episodes: " in format_summary(table.reset_index())

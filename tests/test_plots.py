@@ -7,7 +7,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from matplotlib.container import BarContainer  # noqa: E402
+
 from drlurban.experiments import plots  # noqa: E402
+from drlurban.task.vocabulary import CHECKPOINTS  # noqa: E402
 
 
 def curve(folder, returns, stds):
@@ -30,4 +33,31 @@ def test_learning_curves_average_the_seeds_and_shade_half_their_spread(tmp_path)
     band_one = ax.collections[1].get_paths()[0].vertices[:, 1]  # one seed: its episodes' std
     assert np.isclose(band_one.min(), 75.0) and np.isclose(band_one.max(), 325.0)
     assert ax.lines[2].get_linestyle() == "--" and ax.lines[2].get_ydata()[0] == 1500.0
+    plt.close(fig)
+
+
+def test_success_bars_draw_each_agent_with_its_interval_beside_the_paper():
+    rows = []
+    for agent, share in (("selected", 0.6), ("last", 0.4)):
+        rows += [{"label": "SAC", "agent": agent, "checkpoint": c, "share": share, "low": share - 0.1, "high": share + 0.05,
+                  "seeds": 3, "decisions": 200_000, "paper": 0.5} for c in CHECKPOINTS]
+    fig, axes = plt.subplots(1, 1, squeeze=False)
+    plots.success_bars(pd.DataFrame(rows), axes)
+    ax = axes[0, 0]
+    bars = [c for c in ax.containers if isinstance(c, BarContainer)]
+    assert [c.get_label() for c in bars] == ["ours, selected agent (3 seeds)", "ours, last agent (3 seeds)", "paper"]
+    assert [bar.get_height() for bar in bars[1]] == [0.4] * len(CHECKPOINTS)
+    error = bars[0].errorbar.lines[2][0].get_segments()[0][:, 1]  # the first checkpoint's error bar
+    assert np.allclose(error, [0.5, 0.65]) and ax.get_title() == "SAC, 200,000 decisions"
+    plt.close(fig)
+
+
+def test_ablation_bars_name_the_stream_of_each_comparison():
+    rows = [{"comparison": "frame_skip", "stream": stream, "variant": v, "paper_setting": v == "sac-base", "seeds": 3,
+             **{c: 0.5 for c in CHECKPOINTS}, **{c + "_low": 0.4 for c in CHECKPOINTS}, **{c + "_high": 0.6 for c in CHECKPOINTS}}
+            for stream in ("validation", "test") for v in ("sac-base", "sac-k10")]
+    fig, axes = plt.subplots(2, 1, squeeze=False)
+    plots.ablation_bars(pd.DataFrame(rows), axes, {"frame_skip": "k"})
+    assert [ax.get_title() for ax in axes[:, 0]] == ["k (validation episodes)", "k (test episodes)"]
+    assert sum(isinstance(c, BarContainer) for c in axes[0, 0].containers) == 2  # one bar series a variant
     plt.close(fig)

@@ -1,9 +1,14 @@
 """The ablations: `python -m drlurban ablate` and `python -m drlurban ablation-table`.
 
 Each comparison changes one thing against its baseline, with the same algorithm, budget,
-seeds and evaluation seeds (training seed s, evaluation env seeds from 10000 + s, as in
-the reproduction); every variant is a job of the reproduction's runner, published under
-`data/ablations/<algo>-dense-<variant>-s<seed>/` with the same files.
+seeds and evaluation episodes; every variant is a job of the reproduction's runner, published
+under `data/ablations/<algo>-dense-<variant>-s<seed>/` with the same files. A job's last agent
+is scored on the validation stream (`Job(stream="validation")`: 50 episodes of stream 2 on
+base seed s, drlurban.task.vocabulary), never on the test stream of the success table: the
+ablations are choices. The shipped ablation runs were scored on the test stream, before there
+was a validation stream, and their agents are not shipped; the summary marks their rows
+`test` until they are trained again (`published` does not count a run scored on another
+stream as finished, so `ablate` trains them anew).
 
 Comparisons (SAC unless said):
 - `off_route_shape`: r_o discrete (the paper's) against linear and quadratic in the distance;
@@ -26,10 +31,12 @@ Comparisons (SAC unless said):
   each vehicle's speed (`velocity_horizon` = 1 s, see drlurban.perception.birdview), with its own VAE
   trained the same way as the shipped one (data/vae-velocity/README.md).
 
-The summary (`ablation-table`) gives, per variant, the mean share of evaluation episodes
-reaching each checkpoint with a bootstrap 95 % interval over seeds, the termination causes
+The summary (`ablation-table`) gives, per variant and stream, the mean share of evaluation
+episodes reaching each checkpoint with its 95 % interval (the two-level bootstrap over seeds
+and their episodes, drlurban.experiments.statistics; one seed: Wilson), the termination causes
 (`ended_<cause>`, episodes) and the kinds of collision (`rear_end`, `side`, `hit_from_behind`); it is written to data/ablations/summary.csv and
-summary.md.
+summary.md. Variants are compared only on the same stream: a comparison appears once two of
+its variants have finished runs scored on one stream.
 """
 
 from __future__ import annotations
@@ -115,7 +122,7 @@ def plan(steps: int = DEFAULT_STEPS, seeds: int = DEFAULT_SEEDS, only: str | Non
 
 
 def _job(variant: Variant, seed: int, steps: int) -> Job:
-    return Job(variant.algo, "dense", seed, steps, variant=variant.name,
+    return Job(variant.algo, "dense", seed, steps, variant=variant.name, stream="validation",
                env_config=variant.env_config or {}, overrides=variant.agent_config or {})
 
 
@@ -129,53 +136,62 @@ def missing_inputs(jobs: list[Job]) -> list[str]:
 
 # -- the summary ------------------------------------------------------------------------
 def summary_table(results: Path = RESULTS) -> pd.DataFrame:
-    """One row per comparison and variant that has finished seeds, for the comparisons with
-    at least two such variants (see the module's docstring)."""
+    """One row per comparison, stream and variant that has finished seeds, for the
+    comparisons with at least two such variants on one stream (see the module's docstring);
+    validation rows first. `stream`: the evaluation stream of the runs (a summary that names
+    none was scored on the test stream)."""
     from drlurban.experiments.results_table import checkpoint_share, load_runs
 
-    by_variant: dict[str, list[dict]] = {}
+    by_variant: dict[tuple[str, str], list[dict]] = {}
     for run in load_runs(results):
         job = run["summary"]["job"]
-        by_variant.setdefault(f"{job['algo']}-{job.get('variant') or 'base'}", []).append(run)
+        key = (run["summary"].get("stream", "test"), f"{job['algo']}-{job.get('variant') or 'base'}")
+        by_variant.setdefault(key, []).append(run)
     rows = []
     for comparison, (question, variants) in COMPARISONS.items():
-        if sum(1 for v in variants if by_variant.get(v)) < 2:
-            continue  # nothing to compare yet
-        for v in variants:
-            runs = sorted(by_variant.get(v, []), key=lambda r: r["summary"]["job"]["seed"])
-            if not runs:
-                continue
-            row = {"comparison": comparison, "variant": v, "paper_setting": v == variants[0],
-                   "seeds": len(runs), "steps": sorted({r["summary"]["job"]["steps"] for r in runs}),
-                   "episodes": int(sum(len(r["checkpoints"]) for r in runs))}
-            for k, name in enumerate(CHECKPOINTS, start=1):
-                share, lo, hi = checkpoint_share([r["checkpoints"] for r in runs], k)
-                row.update({name: share, f"{name}_low": lo, f"{name}_high": hi})
-            row["return_mean"] = float(np.mean([r["summary"]["return_mean"] for r in runs]))
-            causes: dict[str, int] = {}
-            kinds: dict[str, int] = {}
-            for r in runs:
-                for cause, n in r["summary"]["terminations"].items():
-                    causes[cause] = causes.get(cause, 0) + n
-                for kind, n in r["summary"].get("collision_kinds", {}).items():
-                    kinds[kind] = kinds.get(kind, 0) + n
-            for cause in TERMINATIONS:
-                row[f"ended_{cause}"] = causes.get(cause, 0)
-            for kind in COLLISION_KINDS:
-                row[kind] = kinds.get(kind, 0)
-            row["rear_end_per_episode"] = row["rear_end"] / row["episodes"]
-            rows.append(row)
+        for stream in ("validation", "test"):
+            if sum(1 for v in variants if by_variant.get((stream, v))) < 2:
+                continue  # nothing to compare on this stream yet
+            rows += [_summary_row(comparison, stream, v, variants, by_variant[(stream, v)])
+                     for v in variants if by_variant.get((stream, v))]
     return pd.DataFrame(rows)
 
 
+def _summary_row(comparison: str, stream: str, v: str, variants: tuple[str, ...], runs: list[dict]) -> dict:
+    """The summary's row of variant `v` of `comparison`: its runs on `stream`, pooled."""
+    from drlurban.experiments.results_table import checkpoint_share
+
+    runs = sorted(runs, key=lambda r: r["summary"]["job"]["seed"])
+    row = {"comparison": comparison, "stream": stream, "variant": v, "paper_setting": v == variants[0],
+           "seeds": len(runs), "steps": sorted({r["summary"]["job"]["steps"] for r in runs}),
+           "episodes": int(sum(len(r["checkpoints"]) for r in runs))}
+    for k, name in enumerate(CHECKPOINTS, start=1):
+        share, lo, hi = checkpoint_share([r["checkpoints"] for r in runs], k)
+        row.update({name: share, f"{name}_low": lo, f"{name}_high": hi})
+    row["return_mean"] = float(np.mean([r["summary"]["return_mean"] for r in runs]))
+    causes: dict[str, int] = {}
+    kinds: dict[str, int] = {}
+    for r in runs:
+        for cause, n in r["summary"]["terminations"].items():
+            causes[cause] = causes.get(cause, 0) + n
+        for kind, n in r["summary"].get("collision_kinds", {}).items():
+            kinds[kind] = kinds.get(kind, 0) + n
+    for cause in TERMINATIONS:
+        row[f"ended_{cause}"] = causes.get(cause, 0)
+    for kind in COLLISION_KINDS:
+        row[kind] = kinds.get(kind, 0)
+    row["rear_end_per_episode"] = row["rear_end"] / row["episodes"]
+    return row
+
+
 def format_summary(table: pd.DataFrame) -> str:
-    """Markdown, one line per variant: each checkpoint "mean [95 % interval]", the
-    termination causes and the rear-end collisions."""
+    """Markdown, one table per comparison and stream, one line per variant: each checkpoint
+    "mean [95 % interval]", the termination causes and the rear-end collisions."""
     if table.empty:
         return "(no finished ablation runs)"
     out = []
-    for comparison, group in table.groupby("comparison", sort=False):
-        out += [f"### {comparison}: {COMPARISONS[comparison][0]}", "",
+    for (comparison, stream), group in table.groupby(["comparison", "stream"], sort=False):
+        out += [f"### {comparison}: {COMPARISONS[comparison][0]} ({STREAM_NOTE[stream]})", "",
                 "| variant | seeds | decisions | " + " | ".join(CHECKPOINTS) + " | return | collisions (rear-end) | off road | off route | time limit |",
                 "|---" * (8 + len(CHECKPOINTS)) + "|"]
         for _, r in group.iterrows():
@@ -189,6 +205,10 @@ def format_summary(table: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
+STREAM_NOTE = {"validation": "validation episodes",
+               "test": "test episodes: scored before the validation stream existed; to be trained again"}
+
+
 def write_summary(results: Path = RESULTS) -> pd.DataFrame:
     table = summary_table(results)
     if not table.empty:
@@ -196,7 +216,11 @@ def write_summary(results: Path = RESULTS) -> pd.DataFrame:
         flat.to_csv(Path(results) / "summary.csv", index=False, float_format="%.4f")
         header = ("# Ablations: summary\n\nWritten by `python -m drlurban ablation-table` from the runs in this folder "
                   "(commands and budgets: README.md). Shares of 50 evaluation episodes a seed reaching each "
-                  "checkpoint: mean over seeds [bootstrap 95 % interval over seeds].\n\n")
+                  "checkpoint: mean over seeds [95 % interval: a two-level bootstrap, seeds and then the episodes "
+                  "within each seed; one seed: Wilson]. Each comparison names the stream its episodes come from: "
+                  "`validation` (the ablations' stream), or `test` for the runs scored on the success table's "
+                  "episodes before the validation stream existed, kept until they are trained again "
+                  "(README.md says how).\n\n")
         (Path(results) / "summary.md").write_text(header + format_summary(table) + "\n")
     return table
 

@@ -1,6 +1,8 @@
 """The figures of the results, as the paper draws them: learning curves shaded half a
 standard deviation with dashed lines at the return of each checkpoint, the success table
-beside the paper's, and the ablations' checkpoint shares with their intervals.
+beside the paper's, and the ablations' checkpoint shares with their intervals. The error bars
+are the tables' 95 % intervals: over several seeds the two-level bootstrap of
+`drlurban.experiments.statistics` (seeds, then episodes within each seed), for one seed Wilson.
 
 Used by notebooks 08 and 09 and by `scripts/make_result_figures.py` (the README's PNGs).
 """
@@ -20,20 +22,30 @@ def _error_bars(share: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndar
 
 
 def success_bars(table: pd.DataFrame, axes) -> None:
-    """One panel per algorithm of `results_table.success_table`: ours (95 % interval) and
-    the paper's share at each checkpoint."""
+    """One panel per algorithm and budget of `results_table.success_table`: ours at each
+    checkpoint with its 95 % interval, one bar per agent ("selected", "last"), and the
+    paper's share where it gives one."""
     x = np.arange(len(CHECKPOINTS))
     for ax, label in zip(np.ravel(axes), dict.fromkeys(table["label"])):
-        rows = table[table.label == label].set_index("checkpoint").loc[list(CHECKPOINTS)]
-        seeds = int(rows["seeds"].iloc[0])
-        ax.bar(x - 0.2, rows["share"], 0.4, yerr=_error_bars(rows["share"], rows["low"], rows["high"]), capsize=3,
-               label=f"ours ({seeds} seed{'s' if seeds > 1 else ''})")
-        ax.bar(x + 0.2, rows["paper"], 0.4, label="paper")
+        group = table[table.label == label]
+        agents = list(dict.fromkeys(group["agent"]))
+        paper = group[group.agent == agents[0]].set_index("checkpoint").loc[list(CHECKPOINTS), "paper"]
+        bars = len(agents) + int(paper.notna().any())
+        width = 0.8 / bars
+        for j, agent in enumerate(agents):
+            rows = group[group.agent == agent].set_index("checkpoint").loc[list(CHECKPOINTS)]
+            seeds = int(rows["seeds"].iloc[0])
+            ax.bar(x + (j - (bars - 1) / 2) * width, rows["share"], width, capsize=3,
+                   yerr=_error_bars(rows["share"], rows["low"], rows["high"]),
+                   label=f"ours, {agent} agent ({seeds} seed{'s' if seeds > 1 else ''})")
+        if paper.notna().any():
+            ax.bar(x + (bars - 1) / 2 * width, paper, width, label="paper")
         ax.set_xticks(x, CHECKPOINTS, rotation=30)
         ax.set_ylim(0, 1)
-        ax.set_title(label if pd.isna(rows["decisions"].iloc[0]) else f"{label}, {int(rows['decisions'].iloc[0]):,} decisions")
+        decisions = group["decisions"].iloc[0]
+        ax.set_title(label if pd.isna(decisions) else f"{label}, {int(decisions):,} decisions")
         ax.legend(fontsize=8)
-    np.ravel(axes)[0].set_ylabel("share of evaluation episodes")
+    np.ravel(axes)[0].set_ylabel("share of test episodes")
 
 
 def learning_curves(folders: dict[str, list[Path]], ax, marks: dict[str, float] | None = None) -> None:
@@ -60,11 +72,11 @@ def learning_curves(folders: dict[str, list[Path]], ax, marks: dict[str, float] 
 
 
 def ablation_bars(table: pd.DataFrame, axes, questions: dict[str, str] | None = None) -> None:
-    """One panel per comparison of `ablations.summary_table`: each variant's share at each
-    checkpoint with its 95 % interval."""
+    """One panel per comparison and stream of `ablations.summary_table`: each variant's share
+    at each checkpoint with its 95 % interval; the title names the stream of the episodes."""
     x = np.arange(len(CHECKPOINTS))
-    for ax, comparison in zip(np.ravel(axes), dict.fromkeys(table["comparison"])):
-        group = table[table.comparison == comparison]
+    for ax, (comparison, stream) in zip(np.ravel(axes), dict.fromkeys(zip(table["comparison"], table["stream"]))):
+        group = table[(table.comparison == comparison) & (table.stream == stream)]
         width = 0.8 / len(group)
         for j, (_, row) in enumerate(group.iterrows()):
             share = np.array([row[c] for c in CHECKPOINTS])
@@ -76,5 +88,5 @@ def ablation_bars(table: pd.DataFrame, axes, questions: dict[str, str] | None = 
         ax.set_xticks(x, CHECKPOINTS)
         ax.set_ylim(0, 1.05)
         ax.set_ylabel("share")
-        ax.set_title((questions or {}).get(comparison, comparison), fontsize=9)
+        ax.set_title(f"{(questions or {}).get(comparison, comparison)} ({stream} episodes)", fontsize=9)
         ax.legend(fontsize=7, loc="upper right")

@@ -149,8 +149,8 @@ def format_table(table: pd.DataFrame) -> str:
         runs.append(f"{row.algo}: {int(row.seeds)} seed(s){budget}")
     lines.append(f"\nRuns: {'; '.join(runs)}; 50 test episodes per seed unless stated. " + NOTES["intervals"])
     if with_paper:
-        lines.append(NOTES["versus"])
-    lines.append(NOTES["selected"] if "selected" in set(table["agent"]) else NOTES["last_only"])
+        lines.append("\n" + NOTES["versus"])
+    lines.append("\n" + (NOTES["selected"] if "selected" in set(table["agent"]) else NOTES["last_only"]))
     return "\n".join(lines)
 
 

@@ -19,6 +19,14 @@ is drawn directly; the distribution is the same as drawing episode by episode
 (tests/test_statistics.py enumerates every resample of a small case). A single run keeps its
 Wilson score interval (`wilson`).
 
+The two-level interval errs on the wide side when the seeds agree: a drawn seed's observed
+share already carries its episodes' chance, and drawing its episodes again adds that chance a
+second time. With S seeds of n episodes, seed shares spread with variance s_b^2 and episode
+variance p(1-p), the resampled mean has a variance of about
+((S-1)/S (s_b^2 + p(1-p)/n) + p(1-p)/n) / S against the mean's (s_b^2 + p(1-p)/n) / S: up to
+twice as large where the seeds' true shares do not differ, close where they differ much. The
+power figures (scripts/power.py) count what that costs in seeds.
+
 `seed_level_interval` is the bootstrap of the seeds' shares alone (resample seeds, keep their
 shares): with three seeds it is about their min-max range and ignores that each share comes
 from 50 episodes. The success table used it until the two-level interval replaced it; it is
