@@ -40,6 +40,7 @@ from tqdm.auto import tqdm
 
 from drlurban.vae import dataset as birdview_dataset
 from drlurban.vae.model import OBJECT_WEIGHT, VAE, loss_terms, save_weights
+from drlurban.vae import metrics
 from drlurban.vae.metrics import layer_iou
 
 LOG_FIELDS = ("epoch", "train_loss", "train_kl", "train_nll", "val_loss", "val_kl", "val_nll", "seconds")
@@ -258,3 +259,14 @@ def _last_row(log_path: Path) -> list:
     with log_path.open() as f:
         rows = list(csv.reader(f))
     return [float(v) for v in rows[-1]]
+
+
+def held_out_report(vae: VAE, images: np.ndarray, batch_size: int = 250, object_weight: float = OBJECT_WEIGHT) -> dict:
+    """A trained VAE judged on uint8 images (N, 64, 64, 3) it never saw: the loss terms
+    (float32, from the mean latent) and `drlurban.vae.metrics.report` on its mean
+    reconstructions, computed batch by batch on the CPU."""
+    vae = vae.cpu().to(memory_format=torch.contiguous_format).eval()
+    reconstructions = np.concatenate([vae.reconstruct(images[i : i + batch_size])
+                                      for i in range(0, len(images), batch_size)])
+    loss = evaluate_loss(vae, torch.as_tensor(images), batch_size, object_weight)
+    return {"loss": loss, **metrics.report(images, reconstructions)}

@@ -1,0 +1,63 @@
+"""Judge trained VAEs on bird-views from drives their training never saw, side by side.
+
+    python scripts/evaluate_vae.py --held-out runs/birdview-heldout-5k runs/vae-a/vae.pt runs/vae-b/vae.pt
+        [--max-images 5000] [--json out.json]
+
+For each weights file: the held-out loss (float32, the mean latent, vehicle pixels weighted
+as in training), the pooled IoU per layer, the IoU of each history frame's boxes, and the
+per-vehicle recall of the newest frame by distance band and on the route ahead within 20 m
+(`drlurban.vae.metrics`), with issue 22's goals. One thread: it can run beside trainings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from drlurban.vae import dataset as birdview_dataset  # noqa: E402
+from drlurban.vae.metrics import GOALS  # noqa: E402
+from drlurban.vae.model import load_weights  # noqa: E402
+from drlurban.vae.training import held_out_report  # noqa: E402
+
+
+def rows(report: dict) -> dict[str, str]:
+    out = {"held-out loss (KL + NLL)": f"{report['loss']['loss']:.1f}"}
+    for name, value in report["iou"].items():
+        out[f"IoU {name}"] = f"{value:.3f}"
+    for layer, values in report["history_iou"].items():
+        out[f"history IoU {layer}, newest to oldest"] = " / ".join(f"{v:.2f}" for v in values)
+    for name, entry in report["vehicle_recall"].items():
+        out[f"recall {name}"] = f"{entry['recall']:.3f} ({entry['kept']}/{entry['vehicles']})"
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("weights", nargs="+", type=Path)
+    parser.add_argument("--held-out", type=Path, required=True, help="a bird-view dataset folder")
+    parser.add_argument("--max-images", type=int, default=None)
+    parser.add_argument("--json", type=Path, default=None, help="also write the reports here")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    images = birdview_dataset.load(args.held_out, args.max_images)
+    reports = {str(w): held_out_report(load_weights(w), images) for w in args.weights}
+    table = {name: rows(report) for name, report in reports.items()}
+    names = list(table)
+    print(f"{len(images)} held-out images from {args.held_out}; goals: {GOALS}")
+    print("| measure | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    for key in table[names[0]]:
+        print(f"| {key} | " + " | ".join(table[n][key] for n in names) + " |")
+    if args.json:
+        args.json.write_text(json.dumps(reports, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
