@@ -23,6 +23,7 @@ from drlurban.experiments.run_log import log_path
 from drlurban.experiments.results_table import (curve_folders, failure_table, format_failures, format_table, load_runs,
                                                  success_table)
 from drlurban.experiments.statistics import compare_with_published, two_level_interval, wilson
+from drlurban.task.vocabulary import VALIDATION, episode_seed
 
 
 def fake_run(tmp_path, algo, seed, checkpoints, scenario="dense", steps=None):
@@ -203,6 +204,17 @@ def test_a_run_publishes_the_agent_its_validation_episodes_select_with_the_last_
     assert len(pd.read_csv(folder / "episodes.csv")) == len(pd.read_csv(folder / "last_episodes.csv")) == 2
     runs = load_runs(tmp_path / "results")
     assert list(success_table(runs, "empty")["agent"].unique()) == ["selected", "last"]
+
+
+def test_a_validation_job_publishes_its_last_agent_scored_on_the_validation_stream(tmp_path):
+    job = tiny_job(agent_every=100, stream="validation")  # as the ablations' jobs: no selection, no test episodes
+    summary = run_job(job, tmp_path / "results", tmp_path / "work")
+    folder = tmp_path / "results" / job.name
+    assert not (folder / "last_episodes.csv").exists() and "selection" not in summary and "last" not in summary
+    assert (summary["stream"], summary["evaluation_seed"], summary["evaluation_stream"]) == ("validation", 0, 2)
+    episodes = pd.read_csv(folder / "episodes.csv")
+    assert list(episodes["seed"]) == [episode_seed(0, VALIDATION, i) for i in range(2)]
+    assert (folder / "model.pt").read_bytes() == (tmp_path / "work" / job.name / "model.pt").read_bytes()
 
 
 def test_runs_made_with_other_settings_are_neither_skipped_nor_trained_on(tmp_path):
