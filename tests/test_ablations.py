@@ -36,7 +36,7 @@ def test_each_comparison_runs_its_variants_with_the_same_budget_and_seeds():
         assert {j.steps for j in chosen} == {20_000} and {j.seed for j in chosen} == {0, 1, 2}
         assert {j.scenario for j in chosen} == {"dense"} and {j.obs for j in chosen} == {"latent"}
     k1 = next(j for j in jobs if j.name == "sac-dense-k1-s0")
-    assert k1.env_config == {"frame_skip": 1, "max_steps": 2000}  # the episode keeps its 50 s
+    assert k1.env_config == {"frame_skip": 1, "max_steps": 2000}  # the episode keeps its 200 s (2000 x 1 tick x 0.1 s)
     assert next(j for j in jobs if j.name == "ddqn-dense-uniform-s1").overrides == {"exploration": "uniform"}
 
 

@@ -14,8 +14,8 @@ Comparisons (SAC unless said):
 - `off_route_shape`: r_o discrete (the paper's) against linear and quadratic in the distance;
 - `speed_fold`: r_v folded above the 5 m/s limit (the paper's) against r_v = speed;
 - `steering_penalty`: r_alpha = -0.5 alpha^2 (the paper's) against none;
-- `frame_skip`: k = 4 (the paper's) against 1 and 10. The episode keeps its 50 s (500
-  decisions at k = 4, 2000 at k = 1, 200 at k = 10); the budget is counted in decisions,
+- `frame_skip`: k = 4 (the paper's) against 1 and 10. The episode keeps its 200 s (500
+  decisions x 4 ticks x 0.1 s at k = 4; 2000 decisions at k = 1, 200 at k = 10); the budget is counted in decisions,
   i.e. gradient updates, as in all comparisons;
 - `ddqn_exploration`: DDQN's Q-weighted random draw (the paper's) against uniform epsilon-greedy;
 - `ddqn_stability`: DDQN regressing Q with the Huber loss and the gradient's norm clipped to

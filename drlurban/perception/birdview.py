@@ -1,6 +1,6 @@
 """The paper's input representation: an ego-aligned bird-view image (`observation="birdview"`).
 
-Four layers, drawn in this order on black (section III.A of the paper):
+Four layers, drawn in this order on black (the paper's Section III-A):
 - map: the drivable road as gray polygons (the RoadMap's raster, the very picture the
   env's off-road test reads);
 - routing: the route as a thick blue polyline;

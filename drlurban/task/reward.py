@@ -1,4 +1,5 @@
-"""The paper's five-term reward, r = r_v + r_alpha + r_c + r_o + c (Section V-C).
+"""The paper's five-term reward, r = r_v + r_alpha + r_c + r_o + c (the paper's eq. 16,
+Section V-C-1).
 
 Computed every simulation tick; with frame skip k the env sums the k ticks of a decision.
 """

@@ -1,13 +1,14 @@
 """Reconstruction quality: per bird-view layer, per history frame, and per vehicle.
 
-A low mean pixel error can hide lost vehicles (they cover about 1 % of the image), so the
-VAE is judged layer by layer: each pixel of the input and of its reconstruction is sorted
-by colour into road (gray), route (blue), other vehicles of the newest frame (full-bright
-green) and the ego (full-bright red), and the intersection over union of the input's and
-the reconstruction's masks is pooled over a set of images (`layer_iou`). The thresholds
-follow the bird-view's default palette (drlurban.perception.birdview.BirdViewConfig): road
-(128, 128, 128), route (0, 0, 255), vehicles (0, 255, 0) and ego (255, 0, 0) at brightness
-1, 0.75, 0.5, 0.25 from the newest history frame to the oldest.
+A low mean pixel error can hide lost vehicles (they cover a few per cent of the image;
+notebook 03 computes the share), so the VAE is judged layer by layer: each pixel of the
+input and of its reconstruction is sorted by colour into road (gray), route (blue), other
+vehicles of the newest frame (full-bright green) and the ego (full-bright red), and the
+intersection over union of the input's and the reconstruction's masks is pooled over a set
+of images (`layer_iou`). The thresholds follow the bird-view's default palette
+(drlurban.perception.birdview.BirdViewConfig): road (128, 128, 128), route (0, 0, 255),
+vehicles (0, 255, 0) and ego (255, 0, 0) at brightness 1, 0.75, 0.5, 0.25 from the newest
+history frame to the oldest.
 
 What the agent needs beyond pooled pixels:
 - `history_iou`: does the fading history survive? The same pooled IoU for the boxes of each

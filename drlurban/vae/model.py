@@ -1,24 +1,26 @@
 """The variational auto-encoder that compresses a 64x64 bird-view into a 64-d latent state.
 
-Paper (Section III-B and V-B): an encoder q_phi(s|o) and a decoder p_theta(o|s), trained by
-minimising
+Paper (Section III-B and V-B): an encoder q_phi(s|o) and a decoder p_theta(o|s), trained on
+the objective of its eq. 1,
 
-    L(phi, theta, o) = D_KL(q_phi(s|o) || N(0, I)) - E_{q_phi(s|o)}[log p_theta(o|s)],
+    L(phi, theta, o) = D_KL(q_phi(s|o) || N(0, I)) - E_{q_phi(s|o)}[log p_theta(o|s)].
 
-with 4 conv layers of 3x3 kernels, stride 2, 32/64/128/256 channels, each followed by ReLU,
-and a 64-d latent fully connected to the last conv layer; Adam, lr 1e-4, 100 epochs on 50k
-unlabeled bird-views. The RL agents copy the conv layers and the first dense layer (the
+The paper says this objective "needs to be maximized"; as printed (the KL counted positive,
+the log-likelihood negative) it is the negative evidence lower bound, which we minimise. The
+network: 4 conv layers of 3x3 kernels, stride 2, 32/64/128/256 channels, each followed by
+ReLU, and a 64-d latent fully connected to the last conv layer; Adam, lr 1e-4, 100 epochs on
+50k unlabeled bird-views. The RL agents copy the conv layers and the first dense layer (the
 mean of q_phi) and keep them frozen: `Encoder`.
 
 The likelihood p_theta(o|s): an independent Bernoulli per pixel and colour channel on the
 intensities in [0, 1] (binary cross-entropy with the decoder's logits), summed over the
 image. Summed rather than averaged, so that the reconstruction is not drowned by the KL
 term; Bernoulli rather than Gaussian, because the bird-view is nearly binary per channel
-(black, road gray, pure blue, green and red boxes). The vehicle boxes cover about 1 % of the
-pixels, and a plain likelihood lets the decoder blur them away while the road and route
-dominate the loss; so pixels of vehicle boxes (strongly green or red in the input) weigh
-`object_weight` times as much (5 by default): a weighted likelihood, the usual remedy for
-rare foreground classes.
+(black, road gray, pure blue, green and red boxes). The vehicle boxes cover a few per cent
+of the pixels (notebook 03 computes the share), and a plain likelihood lets the decoder blur
+them away while the road and route dominate the loss; so pixels of vehicle boxes (strongly
+green or red in the input) weigh `object_weight` times as much (5 by default): a weighted
+likelihood, the usual remedy for rare foreground classes.
 """
 
 from __future__ import annotations
