@@ -181,3 +181,20 @@ def test_agents_are_saved_for_checkpoint_selection(tmp_path):
     run = tiny_run("sac", tmp_path / "r", 180, agent_every=60)
     assert [step for step, _ in run_folder.saved_agents(run)] == [60, 120, 180]
     assert_same_weights(load(run_folder.saved_agents(run)[-1][1]).nets.state_dict(), weights(run))
+
+
+def test_cli_resume_continues_the_run_as_it_was_started(tmp_path, capsys):
+    from drlurban.__main__ import main
+
+    run = str(tmp_path / "r")
+    first = ["train", "--algo", "sac", "--scenario", "empty", "--observation", "kinematic", "--steps", "120",
+             "--eval-every", "60", "--eval-steps", "20", "--set", "learning_starts=40", "--set", "batch_size=16",
+             "--no-progress", "--run-dir", run, "--threads", "1"]
+    main(first)
+    main(["train", "--algo", "sac", "--steps", "180", "--resume", "--run-dir", run, "--no-progress", "--threads", "1"])
+    assert [int(r["step"]) for r in curve(Path(run))] == [60, 120, 180]
+    with pytest.raises(SystemExit) as stop:
+        main(["train", "--algo", "sac", "--steps", "240", "--resume", "--run-dir", run, "--scenario", "dense",
+              "--no-progress"])
+    assert stop.value.code == 2
+    assert "env_kwargs.scenario: 'empty' in the run, 'dense' now" in capsys.readouterr().err

@@ -57,14 +57,17 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("train", help="train an agent on the roundabout task",
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--algo", choices=ALGORITHMS, required=True)
-    p.add_argument("--scenario", choices=SCENARIOS, default="dense")
+    p.add_argument("--scenario", choices=SCENARIOS, default=None, help="default: dense (with --resume: the run's)")
     p.add_argument("--observation", choices=("latent", "kinematic", "front"), default=None,
                    help="default: latent (front for ddpg)")
     p.add_argument("--steps", type=positive_int, default=100_000, help="env steps in total")
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--run-dir", default=None, help="default: runs/<algo>-<scenario>-s<seed>")
-    p.add_argument("--eval-every", type=positive_int, default=5000, help="env steps between evaluations")
-    p.add_argument("--eval-steps", type=positive_int, default=1000, help="env steps of whole episodes, at least, per evaluation")
+    p.add_argument("--eval-every", type=positive_int, default=None,
+                   help=f"env steps between evaluations (default {TRAIN_DEFAULTS['eval_every']}; with --resume: the run's)")
+    p.add_argument("--eval-steps", type=positive_int, default=None,
+                   help=f"env steps of whole episodes, at least, per evaluation (default {TRAIN_DEFAULTS['eval_steps']}; "
+                        "with --resume: the run's)")
     p.add_argument("--checkpoint-every", type=positive_int, default=None, help="default: --eval-every")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override an agent config field (repeatable), e.g. --set exploration=uniform")
@@ -81,6 +84,34 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+TRAIN_DEFAULTS = {"eval_every": 5000, "eval_steps": 1000}
+
+
+def _train_settings(args: argparse.Namespace, run_dir: Path) -> dict:
+    """The env and the evaluation settings of `train`: from the flags, with their defaults for
+    a new run; with --resume, the run's own (config.json) wherever no flag was given, so that
+    `--resume` alone continues the run as it was started (a flag that differs from the run's
+    is refused by the loop, naming the setting)."""
+    recorded = {}
+    if args.resume and (run_dir / "config.json").is_file():
+        recorded = json.loads((run_dir / "config.json").read_text())
+    if recorded and args.scenario is None and args.observation is None and not args.env_overrides:
+        env_kwargs = recorded["env_kwargs"]
+    else:
+        env_kwargs = env_kwargs_for(args.algo, args.scenario or "dense", args.observation)
+        env_config = parse_env_overrides(args.env_overrides)
+        if env_config:
+            env_kwargs["config"] = env_config
+    settings = {"env_kwargs": env_kwargs}
+    for name in ("eval_every", "eval_steps"):
+        given = getattr(args, name)
+        settings[name] = given if given is not None else recorded.get(name, TRAIN_DEFAULTS[name])
+    settings["checkpoint_every"] = (args.checkpoint_every if args.checkpoint_every is not None
+                                    else recorded.get("checkpoint_every"))
+    settings["save_buffer"] = recorded.get("save_buffer", True) if recorded and not args.no_save_buffer else not args.no_save_buffer
+    return settings
+
+
 def run_train(args: argparse.Namespace) -> Path:
     from drlurban.agents.loop import train
 
@@ -88,17 +119,11 @@ def run_train(args: argparse.Namespace) -> Path:
         import torch
 
         torch.set_num_threads(args.threads)
-    run_dir = args.run_dir or f"runs/{args.algo}-{args.scenario}-s{args.seed}"
+    run_dir = args.run_dir or f"runs/{args.algo}-{args.scenario or 'dense'}-s{args.seed}"
     overrides = parse_overrides(args.overrides)
-    env_kwargs = env_kwargs_for(args.algo, args.scenario, args.observation)
-    env_config = parse_env_overrides(args.env_overrides)
-    if env_config:
-        env_kwargs["config"] = env_config
+    settings = _train_settings(args, Path(run_dir))
     run = train(
-        args.algo, ENV_ID, steps=args.steps, seed=args.seed, run_dir=run_dir,
-        env_kwargs=env_kwargs,
-        config=overrides or None, eval_every=args.eval_every, eval_steps=args.eval_steps,
-        checkpoint_every=args.checkpoint_every, save_buffer=not args.no_save_buffer,
+        args.algo, ENV_ID, steps=args.steps, seed=args.seed, run_dir=run_dir, config=overrides or None, **settings,
         resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress, device=args.device,
     )
     print(f"run saved in {run}")

@@ -216,11 +216,17 @@ def _settings(algo, seed, steps, cfg, env, env_kwargs, eval_every, eval_steps, c
     }
 
 
+def _differences(have, want, where: str) -> list[str]:
+    if isinstance(have, dict) and isinstance(want, dict):
+        return [d for k in sorted(set(have) | set(want), key=str)
+                for d in _differences(have.get(k, "(unset)"), want.get(k, "(unset)"), f"{where}.{k}")]
+    return [] if have == want else [f"{where}: {have!r} in the run, {want!r} now"]
+
+
 def _check_resume(recorded: dict, wanted: dict, run_dir: Path) -> None:
     """Refuses a resume whose settings differ from the run's (naming each), except `steps`."""
     plain_wanted = plain.json_round_trip(wanted)
-    differ = [f"{k}: {recorded.get(k)!r} in the run, {plain_wanted.get(k)!r} now"
-              for k in FIXED_ON_RESUME if k in recorded and recorded.get(k) != plain_wanted.get(k)]
+    differ = [d for k in FIXED_ON_RESUME if k in recorded for d in _differences(recorded[k], plain_wanted.get(k), k)]
     if differ:
         raise ValueError(f"cannot resume {run_dir} with other settings than it was started with: " + "; ".join(differ))
 
@@ -271,8 +277,8 @@ def train(
     with RunFolder.open(run_dir, resume=resume, overwrite=overwrite) as folder:
         if resume:
             recorded = folder.settings()
-            if config is None:  # the run's own agent settings
-                cfg = make_config(algo, recorded["config"])
+            if config is None or isinstance(config, dict):  # the run's own agent settings, and the changes asked for
+                cfg = make_config(algo, {**recorded["config"], **(config or {})})
                 settings["config"] = dataclasses.asdict(cfg)
             _check_resume(recorded, settings, folder.path)
         folder.write_settings(settings)

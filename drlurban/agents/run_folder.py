@@ -39,8 +39,9 @@ AGENTS = "agents"
 BUFFER_FIELDS = ("obs", "next_obs", "actions", "rewards", "terminated", "horizons")
 
 
-class RunFolderBusy(RuntimeError):
-    """Another process holds the run folder's lock."""
+class RunFolderBusy(FileExistsError):
+    """Another process holds the run folder's lock (a user error, like a run folder that
+    already exists: the command line prints it as one line)."""
 
 
 def saved_agents(run_dir) -> list[tuple[int, Path]]:
