@@ -159,7 +159,7 @@ def summary_table(results: Path = RESULTS) -> pd.DataFrame:
 
 def _summary_row(comparison: str, stream: str, v: str, variants: tuple[str, ...], runs: list[dict]) -> dict:
     """The summary's row of variant `v` of `comparison`: its runs on `stream`, pooled."""
-    from drlurban.experiments.results_table import checkpoint_share
+    from drlurban.experiments.results_table import checkpoint_share, ending_counts
 
     runs = sorted(runs, key=lambda r: r["summary"]["job"]["seed"])
     row = {"comparison": comparison, "stream": stream, "variant": v, "paper_setting": v == variants[0],
@@ -169,17 +169,11 @@ def _summary_row(comparison: str, stream: str, v: str, variants: tuple[str, ...]
         share, lo, hi = checkpoint_share([r["checkpoints"] for r in runs], k)
         row.update({name: share, f"{name}_low": lo, f"{name}_high": hi})
     row["return_mean"] = float(np.mean([r["summary"]["return_mean"] for r in runs]))
-    causes: dict[str, int] = {}
-    kinds: dict[str, int] = {}
-    for r in runs:
-        for cause, n in r["summary"]["terminations"].items():
-            causes[cause] = causes.get(cause, 0) + n
-        for kind, n in r["summary"].get("collision_kinds", {}).items():
-            kinds[kind] = kinds.get(kind, 0) + n
+    causes, kinds = ending_counts([r["summary"] for r in runs])
     for cause in TERMINATIONS:
-        row[f"ended_{cause}"] = causes.get(cause, 0)
+        row[f"ended_{cause}"] = causes[cause]
     for kind in COLLISION_KINDS:
-        row[kind] = kinds.get(kind, 0)
+        row[kind] = kinds[kind]
     row["rear_end_per_episode"] = row["rear_end"] / row["episodes"]
     return row
 

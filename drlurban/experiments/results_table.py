@@ -167,6 +167,20 @@ NOTES = {
 }
 
 
+def ending_counts(summaries: list[dict]) -> tuple[dict[str, int], dict[str, int]]:
+    """How the evaluation episodes of the runs whose summaries are given ended, added up:
+    (count by termination cause, count by collision kind), every cause of `TERMINATIONS`
+    and kind of `COLLISION_KINDS` present (0 where none), other causes after them."""
+    ends = dict.fromkeys(TERMINATIONS, 0)
+    kinds = dict.fromkeys(COLLISION_KINDS, 0)
+    for summary in summaries:
+        for cause, n in summary.get("terminations", {}).items():
+            ends[cause] = ends.get(cause, 0) + int(n)
+        for kind, n in summary.get("collision_kinds", {}).items():
+            kinds[kind] = kinds.get(kind, 0) + int(n)
+    return ends, kinds
+
+
 def failure_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
     """The failure analysis: per run of `scenario` (rows "SAC 100k s0", in the table's
     order), how its evaluation episodes ended (`TERMINATIONS`) and, of the collisions, how
@@ -177,13 +191,13 @@ def failure_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
     for label, group in _groups(runs, scenario).items():
         for run in sorted(group, key=lambda r: r["summary"]["job"]["seed"]):
             summary = run["summary"]
-            ends, kinds = summary.get("terminations", {}), summary.get("collision_kinds", {})
+            ends, kinds = ending_counts([summary])
             row = {"run": f"{label} s{summary['job']['seed']}", "episodes": len(run["checkpoints"])}
-            row.update({f"end: {t}": int(ends.get(t, 0)) for t in TERMINATIONS})
-            other = sum(int(n) for t, n in ends.items() if t not in TERMINATIONS)
+            row.update({f"end: {t}": ends[t] for t in TERMINATIONS})
+            other = sum(n for t, n in ends.items() if t not in TERMINATIONS)
             if other:
                 row["end: other"] = other
-            row.update({f"collision: {k}": int(kinds.get(k, 0)) for k in COLLISION_KINDS})
+            row.update({f"collision: {k}": kinds[k] for k in COLLISION_KINDS})
             rows.append(row)
     failures = pd.DataFrame(rows)
     if "end: other" in failures:
