@@ -5,9 +5,10 @@ GitHub's viewer or an HTML export shows an empty space where it was. So each cel
 hold a widget must also hold an image of its own (the default view drawn once with matplotlib).
 
 The notebooks that make widgets are found from their source (a cell that calls `interact` or a
-`widgets.` constructor); only those are executed here, once each, with CI=true as nbmake runs them, and the
-others are checked to make none. On 2 busy CPU cores the four such notebooks (01, 02, 03, 05)
-execute in about 70 s together.
+`widgets.` constructor); only those are executed here, once each, with CI=true as nbmake runs
+them (tqdm's progress bars, widgets too in a kernel, are off under CI; a cell that showed a widget
+its source does not make would fail the test). On 2 busy CPU cores the five such notebooks (01,
+02, 03, 05 and 08) executed in about 100 s together.
 """
 
 from __future__ import annotations
