@@ -6,11 +6,16 @@ the float32 path in the same run.
 
 A training step is `drlurban.vae.training.train_step` (uint8 batch -> float, forward, the
 loss, backward, Adam), the very function `train-vae` runs. Settings: float32 (the baseline,
-NCHW), channels-last, bfloat16 autocast, and both, at each batch size. The settings are
+NCHW), channels-last, bfloat16 autocast, both, and both with glibc's malloc told to keep
+freed memory (what `train-vae` does on the CPU; the other settings run with glibc's initial
+thresholds, 128 KiB, set again before each of their timings), at each batch size. The settings are
 timed interleaved (repeat r times each setting in turn, `--steps` steps each), so that other
 load on the machine falls on all of them alike; a setting's speed is the median over the
 repeats, and its ratio is against float32 NCHW at batch 128 (train-vae's default) timed in
-the same run. Without --data the batches are random bird-view-like uint8 images (the speed
+the same run. Both per second of wall-clock time and per second of the process's CPU time
+(`time.process_time`, all its threads): on a shared machine the wall clock also counts the
+time other processes held the core, the CPU time does not (it still feels their cache
+traffic). Without --data the batches are random bird-view-like uint8 images (the speed
 of the step does not depend on the pictures); with --data, the first images of a dataset.
 
 For two runs side by side, start the benchmark twice at once with `--threads 1`, or once
@@ -20,6 +25,7 @@ with `--threads 2` to compare one run on both cores.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import statistics
 import sys
@@ -31,15 +37,28 @@ import torch
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from drlurban.vae.model import VAE  # noqa: E402
-from drlurban.vae.training import train_step  # noqa: E402
+from drlurban.vae.training import keep_freed_memory, train_step  # noqa: E402
 
 BASELINE = ("fp32", 128)
-PRECISIONS = {  # name: (bf16, channels_last)
-    "fp32": (False, False),
-    "fp32+channels_last": (False, True),
-    "bf16": (True, False),
-    "bf16+channels_last": (True, True),
+PRECISIONS = {  # name: (bf16, channels_last, keep freed memory)
+    "fp32": (False, False, False),
+    "fp32+channels_last": (False, True, False),
+    "bf16": (True, False, False),
+    "bf16+channels_last": (True, True, False),
+    "bf16+channels_last+keep_memory": (True, True, True),
 }
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+GLIBC_DEFAULT = 128 * 1024  # glibc's initial mmap and trim thresholds
+
+
+def set_malloc(keep: bool) -> None:
+    """`train-vae`'s malloc settings on the CPU (keep_freed_memory), or glibc's initial ones."""
+    if keep:
+        keep_freed_memory()
+    else:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(M_MMAP_THRESHOLD, GLIBC_DEFAULT)
+        libc.mallopt(M_TRIM_THRESHOLD, GLIBC_DEFAULT)
 
 
 def images(args, n: int) -> np.ndarray:
@@ -83,29 +102,36 @@ def main() -> None:
 
     runs = {}
     for precision, batch in keys:
-        bf16, channels_last = PRECISIONS[precision]
+        bf16, channels_last, keep = PRECISIONS[precision]
         memory_format = torch.channels_last if channels_last else torch.contiguous_format
         torch.manual_seed(args.seed)
         vae = VAE().to(memory_format=memory_format)
         optimizer = torch.optim.Adam(vae.parameters(), lr=1e-4)
         batches = [data[i * batch : (i + 1) * batch] for i in range(args.steps)]
         step = make_step(vae, optimizer, batches, bf16, memory_format)
+        set_malloc(keep)
         step()  # warm-up: oneDNN picks and caches its kernels on the first calls
-        runs[(precision, batch)] = (step, batch * args.steps, [])
+        runs[(precision, batch)] = (step, batch * args.steps, keep, [])
+    previous = keep
     for _ in range(args.repeats):
-        for key, (step, count, times) in runs.items():
-            start = time.perf_counter()
+        for key, (step, count, keep, times) in runs.items():
+            if keep != previous:
+                set_malloc(keep)
+                step()  # one untimed pass after a change of the malloc settings
+                previous = keep
+            start, cpu = time.perf_counter(), time.process_time()
             step()
-            times.append(count / (time.perf_counter() - start))
+            times.append((count / (time.perf_counter() - start), count / (time.process_time() - cpu)))
 
-    base = statistics.median(runs[BASELINE][2])
+    base = [statistics.median(t[i] for t in runs[BASELINE][3]) for i in (0, 1)]
     print(f"VAE training step, {args.threads} thread(s), {args.repeats} interleaved repeats of {args.steps} steps; "
-          f"images/s (median, min-max) and ratio to {BASELINE[0]} at batch {BASELINE[1]}")
-    for (precision, batch), (_, _, speeds) in runs.items():
-        median = statistics.median(speeds)
-        print(f"  {precision:20s} batch {batch:4d}: {median:7.0f} img/s ({min(speeds):.0f}-{max(speeds):.0f})"
-              f"  x{median / base:.2f}")
-
+          f"median images per second of wall-clock time (min-max) and per second of this process's CPU time, "
+          f"each with its ratio to {BASELINE[0]} at batch {BASELINE[1]}")
+    for (precision, batch), (*_, times) in runs.items():
+        wall, cpu = ([t[i] for t in times] for i in (0, 1))
+        print(f"  {precision:30s} batch {batch:4d}: {statistics.median(wall):6.0f} img/s ({min(wall):.0f}-{max(wall):.0f}) "
+              f"x{statistics.median(wall) / base[0]:.2f}  |  {statistics.median(cpu):6.0f} img/CPU-s "
+              f"x{statistics.median(cpu) / base[1]:.2f}")
 
 if __name__ == "__main__":
     main()
