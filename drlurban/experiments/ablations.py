@@ -13,16 +13,17 @@ stream as finished, so `ablate` trains them anew).
 Comparisons (SAC unless said):
 - `off_route_shape`: r_o discrete (the paper's) against linear and quadratic in the distance;
 - `speed_fold`: r_v folded above the 5 m/s limit (the paper's) against r_v = speed;
-- `steering_penalty`: r_alpha = -0.5 alpha^2 (the paper's) against none;
+- `steering_penalty`: r_alpha = -0.5 alpha^2 (the paper's penalty, printed there as 0.5 alpha^2)
+  against none;
 - `frame_skip`: k = 4 (the paper's) against 1 and 10. The episode keeps its 200 s (500
-  decisions x 4 ticks x 0.1 s at k = 4; 2000 decisions at k = 1, 200 at k = 10); the budget is counted in decisions,
-  i.e. gradient updates, as in all comparisons;
+  decisions x 4 ticks x 0.1 s at k = 4; 2000 decisions at k = 1, 200 at k = 10); the budget
+  is counted in decisions, i.e. gradient updates, as in all comparisons;
 - `ddqn_exploration`: DDQN's Q-weighted random draw (the paper's) against uniform epsilon-greedy;
 - `ddqn_stability`: DDQN regressing Q with the Huber loss and the gradient's norm clipped to
-  10 (DQN's error clipping, Mnih et al. 2015; our default, the paper writes no loss) against
-  the plain squared TD error. The squared error's Q values diverged after about 50k
-  decisions in our first reproduction, so this one needs a longer budget than the default
-  (`--steps 100000`);
+  10 (DQN's error clipping, Mnih et al. 2015; our default; the paper writes its loss without
+  a square) against the plain squared TD error. The squared error's Q values diverged after
+  about 50k decisions in our first reproduction, so this one needs a longer budget than the
+  default (`--steps 100000`);
 - `ddqn_discount`: DDQN discounting with gamma = 0.95 (our default, the paper gives none)
   against 0.99; the difference showed from about 100k decisions on (drlurban/agents/ddqn.py),
   so this one too needs a longer budget (`--steps 200000`);

@@ -3,9 +3,10 @@
 This is the first stage of the data flow (scene -> task -> bird-view -> encoder -> agent).
 The road is highway-env's own roundabout (`roundabout-v1`: a circle of radius 20 m with two
 lanes, four entries and four exits), built by highway-env's code so that every lane is the
-stock one. The traffic is ours: the paper's "dense" scenario keeps vehicles entering from all
-four approaches throughout the episode, each choosing a random exit and slowing down behind
-the vehicle in front (highway-env's IDM vehicles).
+stock one. The traffic is ours: the "dense" scenario, our stand-in for the paper's 100 CARLA
+vehicles, keeps vehicles entering from all four approaches throughout the episode, each
+choosing a random exit and slowing down behind the vehicle in front (highway-env's IDM
+vehicles).
 
 The classes that simulate the scene are chosen through a `Simulation` record, so that an
 accelerated implementation can stand in for the stock one without changing this file.

@@ -7,9 +7,10 @@ Start on the south approach, enter the roundabout, pass the first (east) and the
     env = gymnasium.make("drlurban/Roundabout-v0", scenario="dense",
                          action_type="continuous", frame_skip=4)
 
-Timing: the simulation ticks at 10 Hz (0.1 s, CARLA's tick in the paper). Each decision
-holds its action for `frame_skip` ticks (k = 4 in the paper) and returns the sum of their
-rewards; an episode is truncated after `max_steps` decisions (500).
+Timing: the simulation ticks at 10 Hz (0.1 s; the paper gives no tick). Each decision holds
+its action for `frame_skip` ticks (k = 4 in the paper) and returns the sum of their rewards;
+an episode is truncated after `max_steps` decisions (500, the paper's maximum path length
+T_p), 500 x 4 x 0.1 s = 200 s of simulated time at the defaults.
 
 Actions (the ego is highway-env's kinematic bicycle; no lane keeping helps it):
 - "continuous": Box([-1, 1]^2) -> acceleration 3 a_0 m/s^2, steering 0.3 a_1 rad;
@@ -114,7 +115,7 @@ def merge_config(base: dict, overrides: dict | None, where: str = "") -> dict:
     return merged
 
 
-#: Largest simulation frequency [Hz]: 1 ms ticks (the paper's CARLA ticks at 10 Hz).
+#: Largest simulation frequency [Hz]: 1 ms ticks (the default is 10 Hz).
 MAX_SIMULATION_FREQUENCY = 1000
 
 
