@@ -15,7 +15,7 @@ Geometry: the picture is aligned with the ego, its heading pointing up; it cover
 
 History (our choice; the paper gives no figure): 4 frames 0.4 s apart, i.e. the boxes now
 and 0.4, 0.8 and 1.2 s ago. 0.4 s is one decision at the paper's frame skip k = 4, and a
-car at 5 m/s moves 2 m (3 pixels at 256, almost one at 64) between frames, enough to show
+car at 5 m/s moves 2 m (12.8 pixels at 256, 3.2 at 64) between frames, enough to show
 its speed. At the start of an episode the window holds only the frames seen since reset.
 
 Settings (`observation_config`, every key optional; see `BirdViewConfig`)::
