@@ -18,6 +18,12 @@ time other processes held the core, the CPU time does not (it still feels their 
 traffic). Without --data the batches are random bird-view-like uint8 images (the speed
 of the step does not depend on the pictures); with --data, the first images of a dataset.
 
+With --gradients WEIGHTS (a trained VAE) and --data, it also compares one bf16 step with the
+float32 one on the same batch of real bird-views and the same noise: the loss terms, the
+cosine between the two gradients (over all weights, and the lowest per weight tensor) and
+their relative difference in norm. That checks the bf16 step where the pictures have their
+small vehicles, which a few epochs from scratch do not reach yet.
+
 For two runs side by side, start the benchmark twice at once with `--threads 1`, or once
 with `--threads 2` to compare one run on both cores.
 """
@@ -88,8 +94,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--steps", type=int, default=3, help="training steps per timing")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--gradients", default=None, metavar="WEIGHTS", help="a trained VAE: compare bf16 and fp32 gradients")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.gradients:
+        if not args.data:
+            raise SystemExit("--gradients needs --data (real bird-views)")
+        compare_gradients(args)
+        return
     batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
     precisions = [p.strip() for p in args.precisions.split(",")]
     unknown = [p for p in precisions if p not in PRECISIONS]
@@ -132,6 +144,34 @@ def main() -> None:
         print(f"  {precision:30s} batch {batch:4d}: {statistics.median(wall):6.0f} img/s ({min(wall):.0f}-{max(wall):.0f}) "
               f"x{statistics.median(wall) / base[0]:.2f}  |  {statistics.median(cpu):6.0f} img/CPU-s "
               f"x{statistics.median(cpu) / base[1]:.2f}")
+
+
+def compare_gradients(args, batch: int = 128) -> None:
+    from drlurban.vae.model import load_weights, loss_terms
+    from drlurban.vae.training import as_float_batch
+
+    x = as_float_batch(torch.as_tensor(images(args, batch)))
+    results = {}
+    for name, bf16 in (("fp32", False), ("bf16", True)):
+        vae = load_weights(args.gradients).train()
+        torch.manual_seed(args.seed)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            logits, mu, log_var = vae(x)
+        terms = loss_terms(logits.float(), x, mu.float(), log_var.float())
+        terms["loss"].backward()
+        results[name] = ({k: v.item() for k, v in terms.items()},
+                         {n: p.grad.flatten() for n, p in vae.named_parameters()})
+    (loss32, g32), (loss16, g16) = results["fp32"], results["bf16"]
+    a, b = torch.cat(list(g32.values())), torch.cat(list(g16.values()))
+    cosines = {n: torch.nn.functional.cosine_similarity(g32[n], g16[n], dim=0).item() for n in g32}
+    worst = min(cosines, key=cosines.get)
+    print(f"one step on {batch} bird-views of {args.data} with the weights {args.gradients}:")
+    for key in ("loss", "kl", "nll"):
+        print(f"  {key:4s} fp32 {loss32[key]:10.2f}  bf16 {loss16[key]:10.2f}  "
+              f"relative difference {abs(loss16[key] - loss32[key]) / abs(loss32[key]):.2e}")
+    print(f"  gradient cosine, all weights: {torch.nn.functional.cosine_similarity(a, b, dim=0).item():.5f}; "
+          f"lowest per tensor: {cosines[worst]:.5f} ({worst}); norm bf16 / fp32: {b.norm().item() / a.norm().item():.4f}")
+
 
 if __name__ == "__main__":
     main()
