@@ -3,6 +3,7 @@ training (bf16 and channels-last steps against float32, exact resume, a checkpoi
 weights_only=True); the metrics on hand-painted pictures whose answers are known."""
 
 import csv
+import json
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ import torch
 from drlurban.vae.model import VAE, Encoder, load_weights, loss_terms, object_mask, save_weights
 from drlurban.vae import metrics
 from drlurban.vae.metrics import layer_iou, layer_masks
-from drlurban.vae.training import read_checkpoint, train, train_step
+from drlurban.vae.training import held_out_report, read_checkpoint, train, train_step
 
 torch.set_num_threads(1)
 
@@ -311,3 +312,17 @@ def test_report_checks_each_goal():
     assert result["iou"]["others"] == 0.0
     assert result["goals_met"]["iou road"] is True  # 40 more road pixels among ~3 700
     assert result["goals_met"]["iou ego"] is True
+
+
+def test_held_out_report_matches_the_metrics_on_the_whole_set():
+    torch.manual_seed(0)
+    vae = VAE().eval()
+    images = np.stack([_scene(), np.roll(_scene(), 7, axis=1), _scene()[::-1].copy()])
+    report = held_out_report(vae, images, batch_size=2)  # two batches
+    whole = metrics.report(images, vae.reconstruct(images))
+    assert report["iou"] == whole["iou"] and report["history_iou"] == whole["history_iou"]
+    assert json.dumps(report["vehicle_recall"]) == json.dumps(whole["vehicle_recall"])  # NaN where no vehicles
+    assert report["images"] == 3 and set(report["loss"]) == {"loss", "kl", "nll"}
+    logits, mu, log_var = vae(torch.as_tensor(images).permute(0, 3, 1, 2).float() / 255, sample=False)
+    assert report["loss"]["loss"] == pytest.approx(loss_terms(logits, torch.as_tensor(images).permute(0, 3, 1, 2).float() / 255,
+                                                              mu, log_var)["loss"].item(), rel=1e-5)
