@@ -320,8 +320,8 @@ def test_held_out_report_matches_the_metrics_on_the_whole_set():
     images = np.stack([_scene(), np.roll(_scene(), 7, axis=1), _scene()[::-1].copy()])
     report = held_out_report(vae, images, batch_size=2)  # two batches
     whole = metrics.report(images, vae.reconstruct(images))
-    assert report["iou"] == whole["iou"] and report["history_iou"] == whole["history_iou"]
-    assert json.dumps(report["vehicle_recall"]) == json.dumps(whole["vehicle_recall"])  # NaN where no vehicles
+    keys = ("iou", "history_iou", "vehicle_recall", "goals_met")
+    assert json.dumps([report[k] for k in keys]) == json.dumps([whole[k] for k in keys])  # NaN where a set is empty
     assert report["images"] == 3 and set(report["loss"]) == {"loss", "kl", "nll"}
     logits, mu, log_var = vae(torch.as_tensor(images).permute(0, 3, 1, 2).float() / 255, sample=False)
     assert report["loss"]["loss"] == pytest.approx(loss_terms(logits, torch.as_tensor(images).permute(0, 3, 1, 2).float() / 255,
