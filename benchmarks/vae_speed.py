@@ -8,8 +8,8 @@ A training step is `drlurban.vae.training.train_step` (uint8 batch -> float, for
 loss, backward, Adam), the very function `train-vae` runs. Settings: float32 (the baseline,
 NCHW), channels-last, bfloat16 autocast, both, and both with glibc's malloc told to keep
 freed memory (what `train-vae` does on the CPU; the other settings run with glibc's initial
-thresholds, 128 KiB, set again before each of their timings), at each batch size. The settings are
-timed interleaved (repeat r times each setting in turn, `--steps` steps each), so that other
+thresholds, 128 KiB; the thresholds are set, and one untimed step run, whenever the timings
+switch between the two), at each batch size. The settings are timed interleaved (repeat r times each setting in turn, `--steps` steps each), so that other
 load on the machine falls on all of them alike; a setting's speed is the median over the
 repeats, and its ratio is against float32 NCHW at batch 128 (train-vae's default) timed in
 the same run. Both per second of wall-clock time and per second of the process's CPU time
@@ -18,7 +18,7 @@ time other processes held the core, the CPU time does not (it still feels their 
 traffic). Without --data the batches are random bird-view-like uint8 images (the speed
 of the step does not depend on the pictures); with --data, the first images of a dataset.
 
-With --gradients WEIGHTS (a trained VAE) and --data, it also compares one bf16 step with the
+With --gradients WEIGHTS (a trained VAE) and --data, it instead compares one bf16 step with the
 float32 one on the same batch of real bird-views and the same noise: the loss terms, the
 cosine between the two gradients (over all weights, and the lowest per weight tensor) and
 their relative difference in norm. That checks the bf16 step where the pictures have their
