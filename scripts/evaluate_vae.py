@@ -3,7 +3,8 @@
     python scripts/evaluate_vae.py --held-out runs/birdview-heldout-5k runs/vae-a/vae.pt runs/vae-b/vae.pt
         [--max-images 5000] [--json out.json]
 
-For each weights file: the held-out loss (float32, the mean latent, vehicle pixels weighted
+Each file is a VAE's weights (`vae.pt`) or a training run's `checkpoint.pt` (its model at
+the last finished epoch, to follow a run under way). For each: the held-out loss (float32, the mean latent, vehicle pixels weighted
 as in training), the pooled IoU per layer, the IoU of each history frame's boxes, and the
 per-vehicle recall of the newest frame by distance band and on the route ahead within 20 m
 (`drlurban.vae.metrics`), with issue 22's goals. One thread: it can run beside trainings.
@@ -23,8 +24,19 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from drlurban.vae import dataset as birdview_dataset  # noqa: E402
 from drlurban.vae.metrics import GOALS  # noqa: E402
-from drlurban.vae.model import load_weights  # noqa: E402
-from drlurban.vae.training import held_out_report  # noqa: E402
+from drlurban.vae.model import VAE, load_weights  # noqa: E402
+from drlurban.vae.training import CHECKPOINT, held_out_report, read_checkpoint  # noqa: E402
+
+
+def load(path: Path) -> VAE:
+    """The weights of a `vae.pt`, or the model of a train-vae checkpoint (read weights_only)."""
+    if path.name != CHECKPOINT:
+        return load_weights(path)
+    state = read_checkpoint(path)
+    vae = VAE()
+    vae.load_state_dict(state["model"])
+    print(f"{path}: the model after epoch {state['epoch']}")
+    return vae.eval()
 
 
 def rows(report: dict) -> dict[str, str]:
@@ -47,7 +59,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     images = birdview_dataset.load(args.held_out, args.max_images)
-    reports = {str(w): held_out_report(load_weights(w), images) for w in args.weights}
+    reports = {str(w): held_out_report(load(w), images) for w in args.weights}
     table = {name: rows(report) for name, report in reports.items()}
     names = list(table)
     print(f"{len(images)} held-out images from {args.held_out}; goals: {GOALS}")
