@@ -27,12 +27,13 @@ def tiny_job(algo: str = "sac", seed: int = 0, **changes) -> Job:
 
 
 class KillAtFirstCheckpoint(threading.Thread):
-    """Kills (SIGKILL) the process running `job` as soon as its first checkpoint is written,
-    mid-run; the process id is read from the run's log."""
+    """Kills (SIGKILL) the process running `job` as soon as its first checkpoint is committed
+    (the run folder's CHECKPOINT pointer appears), mid-run; the process id is read from the
+    run's log."""
 
     def __init__(self, job: Job, work: Path, timeout: float = 120.0):
         super().__init__(daemon=True)
-        self.checkpoint, self.log = Path(work) / job.name / "checkpoint.pt", log_path(job, work)
+        self.checkpoint, self.log = Path(work) / job.name / "CHECKPOINT", log_path(job, work)
         self.timeout, self.killed = timeout, None
 
     def run(self) -> None:
@@ -58,7 +59,7 @@ def assert_same_results(expected: Path, actual: Path) -> None:
         for key in WALL_CLOCK_FIELDS:
             summary.pop(key)
     assert summaries[0] == summaries[1]
-    models = [torch.load(folder / "model.pt", weights_only=False) for folder in (actual, expected)]
+    models = [torch.load(folder / "model.pt", weights_only=True) for folder in (actual, expected)]
     assert models[0].keys() == models[1].keys()
     for key, value in models[0]["nets"].items():
         assert torch.equal(value, models[1]["nets"][key]), key
