@@ -6,7 +6,7 @@
     agents/step-NNNNNNN.pt  the agent every `agent_every` decisions (for checkpoint selection)
     checkpoints/<name>/  state.pt (the loop, agent, optimizers, RNGs), buffer.npz, model.pt
     CHECKPOINT           the name of the committed checkpoint folder: the commit point
-    lock                 held (flock) by the one process training in the folder
+    lock                 held (flock; msvcrt.locking on Windows) by the one process training in it
 
 A checkpoint is written whole into a new folder under `checkpoints/`; the run moves on to it
 in one atomic step, the replacement of the small file `CHECKPOINT`; only then are
@@ -21,7 +21,6 @@ which decision it holds). Every file is read without pickle (`torch.load(weights
 from __future__ import annotations
 
 import csv
-import fcntl
 import json
 import os
 import secrets
@@ -32,6 +31,33 @@ import numpy as np
 import torch
 
 from drlurban.agents import agent_file
+
+try:  # POSIX
+    import fcntl
+
+    def _try_lock(f) -> bool:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            return False
+
+    def _unlock(f) -> None:
+        fcntl.flock(f, fcntl.LOCK_UN)
+except ImportError:  # Windows
+    import msvcrt
+
+    def _try_lock(f) -> bool:
+        try:
+            f.seek(0)
+            msvcrt.locking(f.fileno(), msvcrt.LK_NBLCK, 1)
+            return True
+        except OSError:
+            return False
+
+    def _unlock(f) -> None:
+        f.seek(0)
+        msvcrt.locking(f.fileno(), msvcrt.LK_UNLCK, 1)
 
 CHECKPOINT_POINTER = "CHECKPOINT"
 CHECKPOINTS = "checkpoints"
@@ -77,6 +103,10 @@ def model_path(run_dir) -> Path:
 
 
 def _fsync(path: Path) -> None:
+    """Flushes a file, or a folder's entries, to disk (Windows cannot open a folder for that:
+    there only files are flushed)."""
+    if os.name == "nt" and path.is_dir():
+        return
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -130,15 +160,13 @@ class RunFolder:
 
     def _acquire(self) -> None:
         self._lock = open(self.path / "lock", "a+")
-        try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        if not _try_lock(self._lock):
             self._lock.seek(0)
             holder = self._lock.read().strip() or "unknown"
             self._lock.close()
             self._lock = None
             raise RunFolderBusy(f"{self.path} is in use by another training process (pid {holder}); "
-                                f"wait for it to finish or stop it first") from None
+                                f"wait for it to finish or stop it first")
         self._lock.seek(0)
         self._lock.truncate()
         self._lock.write(str(os.getpid()))
@@ -146,7 +174,7 @@ class RunFolder:
 
     def close(self) -> None:
         if self._lock is not None:
-            fcntl.flock(self._lock, fcntl.LOCK_UN)
+            _unlock(self._lock)
             self._lock.close()
             self._lock = None
 
