@@ -113,6 +113,21 @@ def test_the_env_accepts_edge_values(key, value):
             break
 
 
+#: the latent observation's own settings (drlurban/vae/latent.py): "motion" is a list of names
+LATENT_BAD = [("observation_config.motion", "speed"), ("observation_config.motion", ["velocity"]),
+              ("observation_config.motion", ["speed", "speed"]), ("observation_config.motion", [0]),
+              ("observation_config.motion", None)]
+
+
+@pytest.mark.parametrize("key, value", LATENT_BAD, ids=[f"latent {k}={v!r}" for k, v in LATENT_BAD])
+def test_the_latent_observation_refuses_a_bad_setting_by_its_name(key, value):
+    with pytest.raises(ValueError) as error:
+        RoundaboutTask(scenario="empty", observation="latent", config=nested(key, value))
+    message = str(error.value)
+    assert key in message and repr(value) in message
+    assert "['speed', 'steering', 'latent_change']" in message
+
+
 def test_every_env_setting_has_a_rule():
     assert set(config_rules()) == set(default_config())
     assert set(REWARD_RULES) == set(default_reward_config())
@@ -205,6 +220,7 @@ CLI_BAD = [
     (TRAIN + ["--algo", "ppo"], "--algo"),
     (TRAIN + ["--env", "frame_skip=0"], "frame_skip"), (TRAIN + ["--env", "reward.speed_limit=nan"], "reward.speed_limit"),
     (TRAIN + ["--env", "start_longitudinal=1e9"], "start_longitudinal"), (TRAIN + ["--env", "nosuch=1"], "nosuch"),
+    (TRAIN + ["--observation", "latent", "--env", 'observation_config.motion=["velocity"]'], "observation_config.motion"),
     (TRAIN + ["--set", "gamma=5"], "ddqn.gamma"), (TRAIN + ["--set", "buffer_size=0"], "ddqn.buffer_size"),
     (TRAIN + ["--set", "nosuch=1"], "nosuch"), (TRAIN + ["--set", "gamma"], "--set"),
     (["evaluate", "data/results/ddqn-empty-s0", "--episodes", "-1"], "--episodes"),
