@@ -61,3 +61,33 @@ def test_ablation_bars_name_the_stream_of_each_comparison():
     assert [ax.get_title() for ax in axes[:, 0]] == ["k (validation episodes)", "k (test episodes)"]
     assert sum(isinstance(c, BarContainer) for c in axes[0, 0].containers) == 2  # one bar series a variant
     plt.close(fig)
+
+
+def test_a_run_family_is_drawn_and_reported_per_scenario():
+    """Notebooks 04 to 07 draw and print an algorithm's shipped runs with one call each."""
+    from pathlib import Path
+
+    from drlurban.experiments import results_table
+
+    runs = results_table.load_runs(Path(__file__).resolve().parent.parent / "data" / "results")
+    fig = plots.family_curves(runs, "sac", {"dense": {"goal": 1500.0}})
+    dense, empty = fig.axes
+    assert dense.get_title() == "SAC, dense roundabout" and empty.get_title() == "SAC, empty roundabout"
+    seeds = results_table.family_runs(runs, "sac", "dense")
+    assert dense.lines[0].get_label() == f"SAC ({len(seeds)} seeds)"
+    mean = np.mean([pd.read_csv(r["folder"] / "progress.csv")["eval_return_mean"] for r in seeds], axis=0)
+    assert np.allclose(dense.lines[0].get_ydata(), mean)
+    assert dense.lines[1].get_ydata()[0] == 1500.0 and len(empty.lines) == 1  # the mark, on dense only
+    plt.close(fig)
+    report = results_table.family_report(runs, "ddpg")
+    assert report.startswith("empty roundabout") and "dense roundabout" not in report and "| DDPG s0 | 50 |" in report
+    assert "reproduce --only td3" in results_table.family_report([], "td3") and plots.family_curves([], "td3") is None
+
+
+def test_progress_curve_shades_half_the_evaluation_spread(tmp_path):
+    run = curve(tmp_path / "run", [100.0, 300.0], [40.0, 20.0])
+    ax = plots.progress_curve(run)
+    assert np.allclose(ax.lines[0].get_ydata(), [100.0, 300.0])
+    band = ax.collections[0].get_paths()[0].vertices[:, 1]
+    assert np.isclose(band.min(), 80.0) and np.isclose(band.max(), 310.0)
+    plt.close(ax.figure)

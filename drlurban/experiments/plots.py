@@ -4,7 +4,7 @@ beside the paper's, and the ablations' checkpoint shares with their intervals. T
 are the tables' 95 % intervals: over several seeds the two-level bootstrap of
 `drlurban.experiments.statistics` (seeds, then episodes within each seed), for one seed Wilson.
 
-Used by notebooks 08 and 09 and by `scripts/make_result_figures.py` (the README's PNGs).
+Used by notebooks 04 to 09 and by `scripts/make_result_figures.py` (the README's PNGs).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from drlurban.task.route import CHECKPOINTS
+from drlurban.task.vocabulary import CHECKPOINTS, SCENARIOS
 
 
 def _error_bars(share: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -69,6 +69,41 @@ def learning_curves(folders: dict[str, list[Path]], ax, marks: dict[str, float] 
         ax.text(ax.get_xlim()[0], value, name, fontsize=7, va="bottom")
     ax.set(xlabel="decisions", ylabel="evaluation return")
     ax.legend(fontsize=7)
+
+
+def progress_curve(run_dir, ax=None, title: str = "live run, shaded: half a standard deviation"):
+    """One run's evaluation return during training (its progress.csv), shaded half the
+    standard deviation over its evaluation episodes: the live runs of notebooks 04 to 07."""
+    import matplotlib.pyplot as plt
+
+    curve = pd.read_csv(Path(run_dir) / "progress.csv")
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 3))
+    mean, half = curve["eval_return_mean"], curve["eval_return_std"] / 2
+    ax.plot(curve["step"], mean, marker="o")
+    ax.fill_between(curve["step"], mean - half, mean + half, alpha=0.3)
+    ax.set(xlabel="decisions", ylabel="evaluation return", title=title)
+    return ax
+
+
+def family_curves(runs: list[dict], algo: str, marks: dict[str, dict[str, float]] | None = None):
+    """An algorithm's shipped learning curves (a run family), one panel per scenario it was
+    trained on: `learning_curves` (the mean over seeds, shaded half a standard deviation)
+    with the dashed returns of an episode that stops at each checkpoint (`marks[scenario]`,
+    data/checkpoint_returns.json). Returns the figure, or None without runs."""
+    import matplotlib.pyplot as plt
+
+    from drlurban.experiments.results_table import curve_folders, family_runs
+
+    scenarios = [s for s in sorted(SCENARIOS, key=lambda s: s != "dense") if family_runs(runs, algo, s)]  # dense first
+    if not scenarios:
+        return None
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(6 * len(scenarios), 3.5), squeeze=False)
+    for ax, scenario in zip(axes[0], scenarios):
+        learning_curves(curve_folders(family_runs(runs, algo, scenario), scenario), ax, (marks or {}).get(scenario))
+        ax.set_title(f"{algo.upper()}, {scenario} roundabout")
+    fig.tight_layout()
+    return fig
 
 
 def ablation_bars(table: pd.DataFrame, axes, questions: dict[str, str] | None = None) -> None:

@@ -25,7 +25,7 @@ import pandas as pd
 
 from drlurban.experiments.paper import PAPER_TABLE
 from drlurban.experiments.statistics import compare_with_published, two_level_interval
-from drlurban.task.vocabulary import CHECKPOINTS, COLLISION_KINDS, TERMINATIONS
+from drlurban.task.vocabulary import CHECKPOINTS, COLLISION_KINDS, SCENARIOS, TERMINATIONS
 
 PAPER_TRIALS = 50  # the paper's Table I: 50 trials a cell, one trained model
 AGENTS = ("selected", "last")  # which agent of a run: the one chosen on validation, the one at the end of training
@@ -217,3 +217,22 @@ def format_failures(failures: pd.DataFrame) -> str:
     """Markdown of `failure_table`."""
     return "(no finished runs)" if failures.empty else markdown_table(failures)
 
+
+def family_runs(runs: list[dict], algo: str, scenario: str) -> list[dict]:
+    """The runs of one algorithm (a run family) on `scenario`."""
+    return [r for r in runs if r["summary"]["job"]["algo"] == algo and r["summary"]["job"]["scenario"] == scenario]
+
+
+def family_report(runs: list[dict], algo: str) -> str:
+    """What notebooks 04 to 07 print of an algorithm's shipped runs: for every scenario it
+    was trained on, its success-rate table beside the paper's and how each run's test
+    episodes ended (the failure analysis)."""
+    parts = []
+    for scenario in sorted(SCENARIOS, key=lambda s: s != "dense"):  # dense traffic (the paper's table) first
+        group = family_runs(runs, algo, scenario)
+        if group:
+            parts.append(f"{scenario} roundabout\n\n{format_table(success_table(group, scenario))}\n\n"
+                         f"{format_failures(failure_table(group, scenario))}")
+    if not parts:
+        return f"No shipped {algo.upper()} results yet: `python -m drlurban reproduce --only {algo}` makes them."
+    return "\n\n".join(parts)
