@@ -146,7 +146,8 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run_evaluate(args: argparse.Namespace) -> dict:
-    from drlurban.agents.loop import evaluate, load
+    from drlurban.agents.algorithms import load
+    from drlurban.agents.evaluation import evaluate
 
     agent_path = Path(args.agent)
     if not agent_path.exists():

@@ -24,7 +24,10 @@ import torch
 from drlurban.agents import run_folder
 from drlurban.agents.algorithms import load
 from drlurban.agents.envs import EnvSpec, env_factory, prepare
+from drlurban.sim.checks import integer
 from drlurban.task.vocabulary import CHECKPOINTS, EVALUATION_DURING_TRAINING, TEST, episode_seed
+
+POSITIVE = integer(1)
 
 #: The checkpoint names, in order (the task's vocabulary).
 CHECKPOINT_NAMES = CHECKPOINTS
@@ -38,8 +41,8 @@ def run_episodes(agent, env: gym.Env, seed: int, *, episodes: int | None = None,
     if (episodes is None) == (min_steps is None):
         raise ValueError("give exactly one of episodes or min_steps")
     for name, value in (("episodes", episodes), ("min_steps", min_steps)):
-        if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if value is not None:
+            POSITIVE.check(name, value)
     out, total = [], 0
     while (episodes is not None and len(out) < episodes) or (min_steps is not None and total < min_steps):
         s = episode_seed(seed, stream, len(out))
@@ -120,8 +123,7 @@ def evaluate(agent_path, env: EnvSpec | None = None, episodes: int = 50, seed: i
     `env` defaults to the env id and kwargs recorded in the run's config.json (`env_kwargs`
     update those). With `csv_path`, one row an episode is written there. `threads`: torch
     threads during the evaluation (default 1; None: the caller's setting)."""
-    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    POSITIVE.check("episodes", episodes)
     with torch_threads(threads):
         return _evaluate(Path(agent_path), env, episodes, seed, stream, env_kwargs, csv_path, deterministic, device)
 

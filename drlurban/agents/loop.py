@@ -38,7 +38,6 @@ observation, resume stops and says so.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import random
 import time
@@ -55,12 +54,13 @@ from drlurban.agents import plain
 from drlurban.agents.algorithms import ALGOS, make_config
 from drlurban.agents.buffer import NStepTransitions, ReplayBuffer
 from drlurban.agents.envs import EnvSpec, env_factory, prepare, random_action
-from drlurban.agents.evaluation import evaluate, run_episodes, summarize, torch_threads  # noqa: F401  (re-exported)
-from drlurban.agents.algorithms import load  # noqa: F401  (re-exported)
+from drlurban.agents.evaluation import run_episodes, summarize
 from drlurban.agents.run_folder import BUFFER_FIELDS, ProgressLog, RunFolder
+from drlurban.sim.checks import integer
 from drlurban.task.vocabulary import CHECKPOINTS, TRAINING, episode_seed
 
-CHECKPOINT_NAMES = CHECKPOINTS
+POSITIVE = integer(1)
+
 #: Settings of a run that a resume must not change (`steps` may grow).
 FIXED_ON_RESUME = ("algo", "seed", "config", "env", "env_kwargs", "eval_every", "eval_steps", "checkpoint_every",
                    "agent_every", "save_buffer")
@@ -231,13 +231,6 @@ def _check_resume(recorded: dict, wanted: dict, run_dir: Path) -> None:
         raise ValueError(f"cannot resume {run_dir} with other settings than it was started with: " + "; ".join(differ))
 
 
-def _positive(name: str, value, allow_none: bool = False) -> None:
-    if value is None and allow_none:
-        return
-    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-
-
 def train(
     algo: str,
     env: EnvSpec,
@@ -268,8 +261,9 @@ def train(
         raise ValueError(f"unknown algo {algo!r}; accepted: {sorted(ALGOS)}")
     for name, value in (("steps", steps), ("eval_every", eval_every), ("eval_steps", eval_steps),
                         ("agent_every", agent_every)):
-        _positive(name, value)
-    _positive("checkpoint_every", checkpoint_every, allow_none=True)
+        POSITIVE.check(name, value)
+    if checkpoint_every is not None:
+        POSITIVE.check("checkpoint_every", checkpoint_every)
     checkpoint_every = checkpoint_every or eval_every
     cfg = make_config(algo, config)
     settings = _settings(algo, seed, steps, cfg, env, env_kwargs, eval_every, eval_steps, checkpoint_every,
