@@ -5,6 +5,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from matplotlib.container import BarContainer  # noqa: E402
@@ -91,3 +92,19 @@ def test_progress_curve_shades_half_the_evaluation_spread(tmp_path):
     band = ax.collections[0].get_paths()[0].vertices[:, 1]
     assert np.isclose(band.min(), 80.0) and np.isclose(band.max(), 310.0)
     plt.close(ax.figure)
+
+
+def test_an_episode_animation_shows_every_chosen_frame_titled_by_its_decision():
+    from drlurban.experiments.demo import animation
+
+    frames = [np.full((4, 4, 3), i, dtype=np.uint8) for i in range(7)]
+    movie = animation(frames, every=3)
+    shown = list(movie.new_frame_seq())
+    assert shown == [0, 3, 6]
+    movie._func(3)  # draw decision 3
+    image = movie._fig.axes[0].images[0]
+    assert (np.asarray(image.get_array()) == 3).all()
+    assert movie._fig.axes[0].get_title() == "decision 3"
+    assert movie.to_jshtml().count("data:image/png") == 3  # what a notebook displays: the 3 frames
+    with pytest.raises(ValueError, match="every must be a positive number of frames, got 0"):
+        animation(frames, every=0)

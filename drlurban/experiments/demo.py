@@ -90,6 +90,29 @@ def save_gif(frames: list[np.ndarray], path: Path, fps: int) -> None:
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
 
 
+def animation(frames: list[np.ndarray], every: int = 2, interval_ms: int = 200, size: float = 5.0):
+    """An episode's frames as a matplotlib animation (every `every`-th frame, titled by its
+    decision), for a notebook: `IPython.display.HTML(animation(frames).to_jshtml())`. The
+    figure is closed, so only the animation is shown."""
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation
+
+    if every < 1:
+        raise ValueError(f"every must be a positive number of frames, got {every!r}")
+    fig, ax = plt.subplots(figsize=(size, size))
+    shown = ax.imshow(frames[0])
+    ax.axis("off")
+
+    def draw(i):
+        shown.set_data(frames[i])
+        ax.set_title(f"decision {i}")
+        return [shown]
+
+    movie = FuncAnimation(fig, draw, frames=range(0, len(frames), every), interval=interval_ms, blit=False)
+    plt.close(fig)
+    return movie
+
+
 def run(args) -> int:
     agent_path = resolve_driver(args.driver)
     driver = "route follower" if agent_path is None else f"agent {agent_path}"
