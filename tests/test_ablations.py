@@ -40,6 +40,32 @@ def test_each_comparison_runs_its_variants_with_the_same_budget_and_seeds():
     assert next(j for j in jobs if j.name == "ddqn-dense-uniform-s1").overrides == {"exploration": "uniform"}
 
 
+def test_the_perception_comparison_trains_sac_for_200k_decisions_on_the_paper_budget_vaes():
+    jobs = plan(only="perception")
+    assert sorted({j.variant for j in jobs}) == ["vae_paper", "vae_paper_motion", "vae_paper_velocity"]
+    assert {j.algo for j in jobs} == {"sac"} and {j.steps for j in jobs} == {200_000}
+    assert {j.stream for j in jobs} == {"validation"} and {j.seed for j in jobs} == {0, 1, 2}
+    assert {j.steps for j in plan(steps=1000, only="perception")} == {1000}  # --steps overrides every budget
+    assert {j.steps for j in plan(only="frame_skip")} == {20_000}
+    vaes = {j.variant: j.env_config["observation_config"]["vae"] for j in jobs}
+    assert vaes == {"vae_paper": "data/vae-paper/vae.pt", "vae_paper_motion": "data/vae-paper/vae.pt",
+                    "vae_paper_velocity": "data/vae-velocity-paper/vae.pt"}
+
+
+@pytest.mark.parametrize("name, size", [("sac-vae_paper", 64), ("sac-vae_paper_velocity", 64),
+                                        ("sac-vae_paper_motion", 64 + 2 + 64)])
+def test_the_perception_variants_make_their_env(name, size):
+    """With the shipped VAE standing in for the paper-budget one (same architecture)."""
+    config = json.loads(json.dumps(VARIANTS[name].env_config))
+    config["observation_config"]["vae"] = "data/vae/vae.pt"
+    env = gym.make("drlurban/Roundabout-v0", observation="latent", config=config)
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(env.action_space.sample())
+    assert obs.shape == (size,)
+    horizon = config["observation_config"].get("birdview", {}).get("velocity_horizon")
+    assert horizon == (1.0 if "velocity" in name else None)
+
+
 def test_unknown_ablation_names_are_refused_with_the_accepted_ones():
     with pytest.raises(ValueError, match=r"unknown ablation\(s\) \['frameskip'\].*'frame_skip'"):
         plan(only="frameskip")

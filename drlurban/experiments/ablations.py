@@ -30,7 +30,13 @@ Comparisons (SAC unless said):
 - `td3_exploration`: TD3's noise schedule (paper eq. 17) against constant Gaussian noise;
 - `velocity`: the bird-view with the history only (the paper's) against boxes stretched by
   each vehicle's speed (`velocity_horizon` = 1 s, see drlurban.perception.birdview), with its own VAE
-  trained the same way as the shipped one (data/vae-velocity/README.md).
+  trained the same way as the shipped one (data/vae-velocity/README.md);
+- `perception`: motion in the state, on the VAEs trained at the paper's budget (100 epochs at
+  lr 1e-4: data/vae-paper/, data/vae-velocity-paper/), SAC for 200 000 decisions: the paper's
+  state (the 64-d latent) against the velocity-aware bird-view with its own VAE, and against
+  the latent with the ego's speed, its steering and the latent's change since the previous
+  decision appended (observation_config.motion, drlurban.vae.latent). Its variants carry
+  their own budget (`Variant.steps`); `--steps` overrides every variant's.
 
 The summary (`ablation-table`) gives, per variant and stream, the mean share of evaluation
 episodes reaching each checkpoint with its 95 % interval (the two-level bootstrap over seeds
@@ -57,6 +63,10 @@ DEFAULT_STEPS = 20_000
 DEFAULT_SEEDS = 3
 RESULTS = Path("data/ablations")
 VELOCITY_VAE = "data/vae-velocity/vae.pt"  # relative to the project's root (see drlurban.vae.model.resolve_weights)
+PAPER_BUDGET_VAE = "data/vae-paper/vae.pt"  # 100 epochs at lr 1e-4, the paper's budget
+PAPER_BUDGET_VELOCITY_VAE = "data/vae-velocity-paper/vae.pt"
+PERCEPTION_STEPS = 200_000
+MOTION = ["speed", "steering", "latent_change"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +76,7 @@ class Variant:
     env_config: dict | None = None
     agent_config: dict | None = None
     needs: str | None = None  # a file the variant needs (relative to the project's root)
+    steps: int | None = None  # its budget in decisions, where it is not DEFAULT_STEPS
 
 
 def _latent(birdview: dict, vae: str) -> dict:
@@ -82,6 +93,12 @@ VARIANTS = {v.algo + "-" + v.name: v for v in [
     Variant("sac", "k1", {"frame_skip": 1, "max_steps": 2000}),
     Variant("sac", "k10", {"frame_skip": 10, "max_steps": 200}),
     Variant("sac", "velocity", _latent({"velocity_horizon": 1.0}, VELOCITY_VAE), needs=VELOCITY_VAE),
+    Variant("sac", "vae_paper", {"observation_config": {"vae": PAPER_BUDGET_VAE}},
+            needs=PAPER_BUDGET_VAE, steps=PERCEPTION_STEPS),
+    Variant("sac", "vae_paper_velocity", _latent({"velocity_horizon": 1.0}, PAPER_BUDGET_VELOCITY_VAE),
+            needs=PAPER_BUDGET_VELOCITY_VAE, steps=PERCEPTION_STEPS),
+    Variant("sac", "vae_paper_motion", {"observation_config": {"vae": PAPER_BUDGET_VAE, "motion": MOTION}},
+            needs=PAPER_BUDGET_VAE, steps=PERCEPTION_STEPS),
     Variant("ddqn", "base"),
     Variant("ddqn", "uniform", agent_config={"exploration": "uniform"}),
     Variant("ddqn", "mse", agent_config={"loss": "mse", "max_grad_norm": None}),
@@ -101,16 +118,21 @@ COMPARISONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "ddqn_discount": ("DDQN: gamma 0.95 (ours; the paper gives none) vs 0.99", ("ddqn-base", "ddqn-gamma099")),
     "td3_exploration": ("TD3: noise schedule eq. 17 (paper) vs constant Gaussian", ("td3-base", "td3-gaussian")),
     "velocity": ("bird-view: history only (paper) vs speed-stretched boxes", ("sac-base", "sac-velocity")),
+    "perception": ("paper-budget VAE, 200k decisions: the paper's state vs speed-stretched boxes vs "
+                   "+ speed, steering and the latent's change",
+                   ("sac-vae_paper", "sac-vae_paper_velocity", "sac-vae_paper_motion")),
 }
 
 
-def plan(steps: int = DEFAULT_STEPS, seeds: int = DEFAULT_SEEDS, only: str | None = None) -> list[Job]:
+def plan(steps: int | None = None, seeds: int = DEFAULT_SEEDS, only: str | None = None) -> list[Job]:
     """The jobs of the comparisons named in `only` (comma-separated comparisons, variants
-    like "sac-k1" or job names; default all), each variant once, in the order above."""
+    like "sac-k1" or job names; default all), each variant once, in the order above; each
+    for `steps` decisions, or by default its variant's budget (`Variant.steps`, else
+    DEFAULT_STEPS)."""
     names: list[str] = []
     for _, variants in COMPARISONS.values():
         names += [v for v in variants if v not in names]
-    jobs = [_job(VARIANTS[v], seed, steps) for v in names for seed in range(seeds)]
+    jobs = [_job(VARIANTS[v], seed, steps or VARIANTS[v].steps or DEFAULT_STEPS) for v in names for seed in range(seeds)]
     if only:
         wanted = {w.strip() for w in only.split(",") if w.strip()}
         unknown = wanted - set(COMPARISONS) - set(VARIANTS) - {j.name for j in jobs}
@@ -223,7 +245,8 @@ def write_summary(results: Path = RESULTS) -> pd.DataFrame:
 # -- command line -----------------------------------------------------------------------
 def add_parsers(commands) -> None:
     p = commands.add_parser("ablate", help="train and evaluate the ablations, then print their summary")
-    p.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS, help=f"decisions per run (default {DEFAULT_STEPS:,})")
+    p.add_argument("--steps", type=positive_int, default=None,
+                   help=f"decisions per run (default {DEFAULT_STEPS:,}; the perception comparison {PERCEPTION_STEPS:,})")
     p.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS, help=f"seeds per variant (default {DEFAULT_SEEDS})")
     p.add_argument("--only", default=None, help="comma-separated comparisons, variants (e.g. sac-k1) or job names")
     add_backend_arguments(p)
@@ -244,8 +267,8 @@ def _ablate(args) -> int:
         raise SystemExit(str(error)) from error
     missing = missing_inputs(jobs)
     if missing:
-        raise SystemExit(f"missing {missing}: the velocity variant needs its own VAE; make it with the commands "
-                         "in data/vae-velocity/README.md, or leave the variant out (--only)")
+        raise SystemExit(f"missing {missing}: the velocity and perception variants need their own VAEs; make them with "
+                         "the commands in data/vae-velocity/README.md and data/vae/README.md, or leave the variants out (--only)")
     try:
         outcomes = runner.run(jobs, args.results, args.work)
     except SettingsChanged as error:
