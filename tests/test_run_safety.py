@@ -198,3 +198,49 @@ def test_cli_resume_continues_the_run_as_it_was_started(tmp_path, capsys):
               "--no-progress"])
     assert stop.value.code == 2
     assert "env_kwargs.scenario: 'empty' in the run, 'dense' now" in capsys.readouterr().err
+
+
+def other_vae_weights(path: Path) -> Path:
+    """The shipped VAE with its encoder's mean layer nudged: same shape, another encoder."""
+    from drlurban.vae.model import DEFAULT_WEIGHTS
+
+    state = torch.load(DEFAULT_WEIGHTS, map_location="cpu", weights_only=True)
+    state["encoder.mu.bias"] = state["encoder.mu.bias"] + 0.5
+    torch.save(state, path)
+    return path
+
+
+def latent_run(tmp_path: Path, vae: Path, steps: int, resume: bool = False) -> Path:
+    return train("sac", "drlurban/Roundabout-v0", steps=steps, seed=0, run_dir=tmp_path / "latent", resume=resume,
+                 env_kwargs={"scenario": "empty", "observation": "latent", "action_type": "continuous",
+                             "config": {"observation_config": {"vae": str(vae)}}},
+                 config={"learning_starts": 10, "batch_size": 8, "hidden_sizes": [16]},
+                 eval_every=20, eval_steps=5, progress=False)
+
+
+def test_a_latent_run_records_its_encoder_and_refuses_another_one(tmp_path):
+    """An agent reads only the latent of the encoder it learned with: the run records the
+    weights' SHA-256, and its agent is refused an env (evaluation, demo) or a resume whose
+    encoder has other weights at the same path."""
+    import json
+    import shutil
+
+    from drlurban.experiments.demo import run_episode
+    from drlurban.vae.model import DEFAULT_WEIGHTS, weights_digest
+
+    vae = tmp_path / "vae.pt"
+    shutil.copyfile(DEFAULT_WEIGHTS, vae)
+    run = latent_run(tmp_path, vae, 20)
+    recorded = json.loads((run / "config.json").read_text())["encoder_sha256"]
+    assert recorded == weights_digest(DEFAULT_WEIGHTS) == weights_digest(vae)
+    assert evaluate(run, episodes=1)["episodes"] == 1  # the same weights: fine
+
+    other_vae_weights(vae)  # the file the run names now holds another encoder
+    assert weights_digest(vae) != recorded
+    with pytest.raises(ValueError, match=rf"learned from the latent of the VAE weights with SHA-256 {recorded[:12]}"):
+        evaluate(run, episodes=1)
+    with pytest.raises(ValueError, match="observation_config.vae"):
+        run_episode("empty", 0, run, max_decisions=2)
+    with pytest.raises(ValueError, match=r"resumed\).*SHA-256"):
+        latent_run(tmp_path, vae, 40, resume=True)
+    assert json.loads((run / "config.json").read_text())["encoder_sha256"] == recorded  # the record is kept

@@ -1,6 +1,6 @@
 """The env an agent trains and is scored on: made from a gymnasium id or a function, with
-bounded continuous actions rescaled to [-1, 1]^n, and the uniformly random action of the
-first `learning_starts` decisions."""
+bounded continuous actions rescaled to [-1, 1]^n, the uniformly random action of the first
+`learning_starts` decisions, and the identity of the encoder behind a latent observation."""
 
 from __future__ import annotations
 
@@ -49,6 +49,24 @@ def prepare(env: gym.Env) -> gym.Env:
             raise ValueError(f"continuous agents need a bounded action space, got {space}")
         env = UnitActions(env)
     return env
+
+
+def encoder_digest(env: gym.Env) -> str | None:
+    """The SHA-256 of the VAE weights whose encoder makes `env`'s observation (the task's
+    latent observation, drlurban.vae.latent), or None for an observation without one."""
+    observation = getattr(env.unwrapped, "observation", None)
+    return getattr(observation, "encoder_digest", None)
+
+
+def check_encoder(recorded: str | None, env: gym.Env, where: str) -> None:
+    """Raises ValueError when a run recorded the digest of the encoder its agent learned with
+    and `env`'s encoder has another: the agent would read a latent it never saw, and drive
+    blind without a word. A run that recorded none (or an env without an encoder) passes."""
+    have = encoder_digest(env)
+    if recorded and have and have != recorded:
+        raise ValueError(f"the agent in {where} learned from the latent of the VAE weights with SHA-256 {recorded[:12]}..., "
+                         f"but this env's encoder has {have[:12]}...: name the weights it was trained with in "
+                         "observation_config.vae (the run's config.json records its env settings)")
 
 
 def random_action(space, rng: np.random.Generator):

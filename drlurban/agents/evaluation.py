@@ -23,7 +23,7 @@ import torch
 
 from drlurban.agents import run_folder
 from drlurban.agents.algorithms import load
-from drlurban.agents.envs import EnvSpec, env_factory, prepare
+from drlurban.agents.envs import EnvSpec, check_encoder, env_factory, prepare
 from drlurban.sim.checks import integer
 from drlurban.task.vocabulary import CHECKPOINTS, EVALUATION_DURING_TRAINING, TEST, episode_seed
 
@@ -130,15 +130,16 @@ def evaluate(agent_path, env: EnvSpec | None = None, episodes: int = 50, seed: i
 
 def _evaluate(agent_path: Path, env, episodes, seed, stream, env_kwargs, csv_path, deterministic, device) -> dict:
     agent = load(run_folder.model_path(agent_path) if agent_path.is_dir() else agent_path, device=device)
+    settings_path = (agent_path if agent_path.is_dir() else agent_path.parent) / "config.json"
+    settings = json.loads(settings_path.read_text()) if settings_path.is_file() else None
     if env is None:
-        settings_path = (agent_path if agent_path.is_dir() else agent_path.parent) / "config.json"
-        if not settings_path.exists():
+        if settings is None:
             raise ValueError(f"no env given and no config.json next to the agent {agent_path}")
-        settings = json.loads(settings_path.read_text())
         env, env_kwargs = settings["env"], {**settings.get("env_kwargs", {}), **(env_kwargs or {})}
     eval_env = prepare(env_factory(env, env_kwargs)())
     try:
         check_fits(agent, eval_env, str(agent_path))
+        check_encoder((settings or {}).get("encoder_sha256"), eval_env, str(agent_path))
         per_episode = run_episodes(agent, eval_env, seed, episodes=episodes, deterministic=deterministic, stream=stream)
     finally:
         eval_env.close()

@@ -53,7 +53,7 @@ from tqdm.auto import tqdm
 from drlurban.agents import plain
 from drlurban.agents.algorithms import ALGOS, make_config
 from drlurban.agents.buffer import NStepTransitions, ReplayBuffer
-from drlurban.agents.envs import EnvSpec, env_factory, prepare, random_action
+from drlurban.agents.envs import EnvSpec, check_encoder, encoder_digest, env_factory, prepare, random_action
 from drlurban.agents.evaluation import run_episodes, summarize
 from drlurban.agents.run_folder import BUFFER_FIELDS, ProgressLog, RunFolder
 from drlurban.sim.checks import integer
@@ -216,6 +216,17 @@ def _settings(algo, seed, steps, cfg, env, env_kwargs, eval_every, eval_steps, c
     }
 
 
+def _record_encoder(folder: RunFolder, settings: dict, env, recorded: str | None) -> None:
+    """Adds the digest of the encoder behind the observation (if any) to the run's settings
+    (config.json: `encoder_sha256`); a resume with another encoder than the run's `recorded`
+    one is refused."""
+    check_encoder(recorded, env, f"the run {folder.path} (resumed)")
+    digest = encoder_digest(env)
+    if digest and settings.get("encoder_sha256") != digest:
+        settings["encoder_sha256"] = digest
+        folder.write_settings(settings)
+
+
 def _differences(have, want, where: str) -> list[str]:
     if isinstance(have, dict) and isinstance(want, dict):
         return [d for k in sorted(set(have) | set(want), key=str)
@@ -269,17 +280,21 @@ def train(
     settings = _settings(algo, seed, steps, cfg, env, env_kwargs, eval_every, eval_steps, checkpoint_every,
                          agent_every, save_buffer, device)
     with RunFolder.open(run_dir, resume=resume, overwrite=overwrite) as folder:
+        recorded = {}
         if resume:
             recorded = folder.settings()
             if config is None or isinstance(config, dict):  # the run's own agent settings, and the changes asked for
                 cfg = make_config(algo, {**recorded["config"], **(config or {})})
                 settings["config"] = dataclasses.asdict(cfg)
             _check_resume(recorded, settings, folder.path)
+            if "encoder_sha256" in recorded:  # kept until the encoder is checked, after the env is made
+                settings["encoder_sha256"] = recorded["encoder_sha256"]
         folder.write_settings(settings)
         make_env = env_factory(env, env_kwargs)
         make_eval_env = env_factory(eval_env, env_kwargs) if eval_env is not None else make_env
         run = Run.build(algo, cfg, seed, make_env, make_eval_env, device)
         try:
+            _record_encoder(folder, settings, run.train_env, recorded.get("encoder_sha256"))
             _loop(run, folder, steps, resume, eval_every, eval_steps, checkpoint_every, agent_every, save_buffer, progress)
         finally:
             run.train_env.close()

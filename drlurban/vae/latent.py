@@ -28,7 +28,7 @@ from gymnasium import spaces
 from drlurban.sim.checks import Rule
 from drlurban.sim.scene import STEERING_RANGE
 from drlurban.task.observations import make_observation, register
-from drlurban.vae.model import DEFAULT_WEIGHTS, Encoder, load_weights
+from drlurban.vae.model import DEFAULT_WEIGHTS, Encoder, load_weights, weights_digest
 
 KEYS = ("vae", "birdview", "motion")
 #: The motion entries, in the order they follow the latent.
@@ -62,6 +62,7 @@ class LatentObservation:
         self.motion = motion_entries(settings.get("motion", ()))
         self.birdview = make_observation("birdview", env, settings.get("birdview", {}))
         self.encoder = Encoder(load_weights(settings.get("vae", DEFAULT_WEIGHTS)))
+        self.encoder_digest = weights_digest(settings.get("vae", DEFAULT_WEIGHTS))  # recorded by a training run
         self.latent_size = size = self.encoder.mu.out_features
         size += ("speed" in self.motion) + ("steering" in self.motion) + self.latent_size * ("latent_change" in self.motion)
         self.space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)

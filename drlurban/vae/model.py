@@ -25,7 +25,9 @@ likelihood, the usual remedy for rare foreground classes.
 
 from __future__ import annotations
 
+import hashlib
 import json
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -187,6 +189,20 @@ def resolve_weights(path: Path | str) -> Path:
     if not path.is_absolute() and not path.exists() and (PROJECT_ROOT / path).exists():
         return PROJECT_ROOT / path
     return path
+
+
+def weights_digest(path: Path | str = DEFAULT_WEIGHTS) -> str:
+    """The SHA-256 of a VAE weights file (see `resolve_weights`), in hex: which encoder a
+    latent comes from. An agent reads only the latent of the encoder it learned with, so a
+    run records this digest and its agent is refused an env whose encoder has another."""
+    path = resolve_weights(path).resolve()
+    stat = path.stat()
+    return _digest(path, stat.st_mtime_ns, stat.st_size)
+
+
+@lru_cache(maxsize=16)
+def _digest(path: Path, mtime_ns: int, size: int) -> str:  # cached while the file is unchanged
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def load_weights(path: Path | str = DEFAULT_WEIGHTS) -> VAE:
