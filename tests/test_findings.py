@@ -172,3 +172,23 @@ def test_the_shipped_ablation_summary_gives_a_block_per_variant():
     blocks = F.ablation_sentences(F.ablation_findings(summary))
     assert len(blocks) == int((~summary.paper_setting).sum())
     assert all(len(b.splitlines()) == len(CHECKPOINTS) + 2 for b in blocks)
+
+
+def test_the_three_intervals_of_every_cell():
+    from drlurban.experiments.results_table import interval_comparison
+    from drlurban.experiments.statistics import seed_level_interval, two_level_interval, wilson
+
+    runs = load_runs(ROOT / "data" / "results")
+    intervals = interval_comparison(runs, "dense")
+    table = success_table(runs, "dense")
+    assert len(intervals) == len(table)
+    assert np.allclose(intervals.two_level_low, table.low) and np.allclose(intervals.two_level_high, table.high)
+    sac = [r for r in runs if r["summary"]["job"]["algo"] == "sac" and r["summary"]["job"]["scenario"] == "dense"]
+    reached = [r["checkpoints"] >= 5 for r in sac]
+    row = intervals[(intervals.label == "SAC") & (intervals.checkpoint == "goal")].iloc[0]
+    assert (row.seed_low, row.seed_high) == seed_level_interval(reached)[1:]
+    assert (row.two_level_low, row.two_level_high) == two_level_interval(reached)[1:]
+    assert (row.pooled_low, row.pooled_high) == wilson(sum(int(r.sum()) for r in reached), 150)
+    assert row.wider == (row.two_level_high - row.two_level_low >= row.seed_high - row.seed_low)
+    with pytest.raises(ValueError, match=r"unknown scenario 'busy'; accepted: \["):
+        interval_comparison(runs, "busy")

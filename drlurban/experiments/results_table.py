@@ -236,3 +236,29 @@ def family_report(runs: list[dict], algo: str) -> str:
     if not parts:
         return f"No shipped {algo.upper()} results yet: `python -m drlurban reproduce --only {algo}` makes them."
     return "\n\n".join(parts)
+
+
+def interval_comparison(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
+    """Three intervals of every cell of the `scenario` table (algorithm, agent, checkpoint),
+    to show what the two-level bootstrap adds (notebook 09): `seed_low`/`seed_high`, the
+    bootstrap of the seeds' shares alone; `two_level_low`/`two_level_high`, the table's;
+    `pooled_low`/`pooled_high`, the Wilson interval of all the seeds' episodes pooled as if
+    they were one run. `wider`: the two-level interval is at least as wide as the one over
+    seeds alone."""
+    from drlurban.experiments.statistics import seed_level_interval, wilson
+
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; accepted: {list(SCENARIOS)}")
+    rows = []
+    for label, group in _groups(runs, scenario).items():
+        for agent, seeds in agent_episodes(group).items():
+            for k, name in enumerate(CHECKPOINTS, start=1):
+                reached = [np.asarray(c) >= k for c in seeds]
+                share, low, high = two_level_interval(reached)
+                _, seed_low, seed_high = seed_level_interval(reached)
+                pooled_low, pooled_high = wilson(int(sum(r.sum() for r in reached)), int(sum(r.size for r in reached)))
+                rows.append({"label": label, "agent": agent, "checkpoint": name, "seeds": len(seeds), "share": share,
+                             "seed_low": seed_low, "seed_high": seed_high, "two_level_low": low,
+                             "two_level_high": high, "pooled_low": pooled_low, "pooled_high": pooled_high,
+                             "wider": bool(high - low >= seed_high - seed_low)})
+    return pd.DataFrame(rows)
