@@ -1,11 +1,11 @@
-"""The columns of a run's progress.csv, a panel each group, against the decisions.
+"""The columns of a run's progress.csv, a panel each, against the decisions.
 
 `plots.progress_curve` draws a live run's evaluation return; an algorithm notebook also
 explains the other columns the training loop logs (`drlurban.agents.loop`: the returns, the
-checkpoint shares, the episode length, the speed, and the agent's own losses), CleanRL's docs
-do the same for theirs. `progress_panels` draws chosen groups of them for one run or several
-(a live run, a shipped one), so that each column can be read beside what a healthy curve of it
-looks like.
+checkpoint shares, the episode length, the speed, and the agent's own losses), as CleanRL's
+docs do for theirs. `progress_panels` draws chosen columns for one run or several (a live run
+of a few hundred decisions, a shipped one of 200 000), a row of panels per run, each run on
+its own x-axis, so that each column can be read beside what a healthy curve of it looks like.
 """
 
 from __future__ import annotations
@@ -30,70 +30,64 @@ def read_progress(run: Progress) -> pd.DataFrame:
             raise ValueError(f"no progress.csv at {str(path)!r}; accepted: a run folder that holds one, or its path")
         table = pd.read_csv(path)
     else:
-        raise ValueError(f"a run must be a pandas DataFrame, a run folder or a progress.csv path, got {run!r}")
+        raise ValueError("a run must be a pandas DataFrame, a run folder or a progress.csv path, "
+                         f"got {type(run).__name__} {run!r}")
     if "step" not in table.columns:
         raise ValueError(f"a progress table needs the column 'step' (decisions); its columns: {list(table.columns)}")
     return table
 
 
-def progress_panels(runs: Progress | dict[str, Progress], panels, *, ncols: int = 3,
-                    references: dict[str, tuple[float, str]] | None = None, title: str | None = None):
-    """One panel per group of progress.csv columns, each column against `step` (the
-    decisions), one line per run and column; returns the figure.
+def progress_panels(runs: dict[str, Progress], columns, *, references: dict[str, tuple[float, str]] | None = None):
+    """A row of panels per run (`runs`: label -> a DataFrame, a run folder or a progress.csv)
+    and a panel per item of `columns` (a column name, or a tuple of names drawn together, such
+    as the five `reach_<checkpoint>` shares), each against `step` (the decisions) on the run's
+    own x-axis; the row's first panel is labelled with the run. Empty cells (a loss before the
+    first update) are left out. Panels that hold only shares span 0 to 1. `references`:
+    column -> (value, label), a dashed horizontal line in each panel that holds the column (a
+    bound a healthy curve stays below, say). Returns the figure.
 
-    `runs`: one run (a DataFrame, a run folder or a progress.csv) or a dict label -> run.
-    `panels`: a list whose items are a column name or a tuple of column names drawn together
-    (e.g. the five `reach_<checkpoint>` shares); every column must be in every run.
-    Panels that hold only shares (`reach_...`) span 0 to 1. `references`: column -> (value,
-    label), a dashed horizontal line on the panel that holds the column (a bound a healthy
-    curve stays below, say). `ncols`: panels a row, a positive integer."""
+    ValueError for an empty `runs` or `columns`, and for a column that a run did not log
+    (naming the run and its columns)."""
     import matplotlib.pyplot as plt
 
-    if isinstance(runs, dict):
-        if not runs:
-            raise ValueError("runs is an empty dict; accepted: one run, or a dict label -> run with at least one")
-        tables = {str(label): read_progress(run) for label, run in runs.items()}
-    else:
-        tables = {"": read_progress(runs)}
-    if isinstance(panels, str) or not panels:
-        raise ValueError(f"panels must be a non-empty list of column names or tuples of them, got {panels!r}")
-    groups = [(p,) if isinstance(p, str) else tuple(p) for p in panels]
+    if not isinstance(runs, dict) or not runs:
+        raise ValueError(f"runs must be a non-empty dict label -> run (a DataFrame, a run folder or a progress.csv), "
+                         f"got {runs!r}")
+    if isinstance(columns, str) or not columns:
+        raise ValueError(f"columns must be a list of at least one column name (or tuple of names), got {columns!r}")
+    groups = [(c,) if isinstance(c, str) else tuple(c) for c in columns]
     for group in groups:
         if not group or not all(isinstance(c, str) for c in group):
-            raise ValueError(f"a panel must be a column name or a non-empty tuple of them, got {group!r}")
-        for label, table in tables.items():
-            missing = [c for c in group if c not in table.columns]
-            if missing:
-                run = f"run {label!r}" if label else "the run"
-                raise ValueError(f"column {missing[0]!r} is not in {run}; accepted: {list(table.columns)}")
-    if not (isinstance(ncols, int) and ncols >= 1):
-        raise ValueError(f"ncols must be a positive integer, got {ncols!r}")
+            raise ValueError(f"each item of columns must be a column name or a non-empty tuple of them, got {group!r}")
+    tables = {str(label): read_progress(run) for label, run in runs.items()}
+    for label, table in tables.items():
+        missing = [c for group in groups for c in group if c not in table.columns]
+        if missing:
+            raise ValueError(f"run {label!r} logged no column {missing}; its columns: {list(table.columns)}")
     references = references or {}
     for column in references:
         if not any(column in group for group in groups):
-            raise ValueError(f"reference column {column!r} is in no panel; accepted: {sorted({c for g in groups for c in g})}")
+            raise ValueError(f"reference column {column!r} is in no panel; accepted: "
+                             f"{sorted({c for g in groups for c in g})}")
 
-    ncols = min(ncols, len(groups))
-    nrows = -(-len(groups) // ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 2.8 * nrows), squeeze=False)
-    for ax, group in zip(axes.ravel(), groups):
-        for label, table in tables.items():
+    fig, axes = plt.subplots(len(tables), len(groups), figsize=(3.6 * len(groups), 2.6 * len(tables)), squeeze=False)
+    for row, (label, table) in zip(axes, tables.items()):
+        for ax, group in zip(row, groups):
             for column in group:
-                name = column if len(tables) == 1 else f"{label}: {column}"
                 values = pd.to_numeric(table[column], errors="coerce")
-                ax.plot(table["step"], values, marker="o" if len(table) <= 12 else None, ms=3, label=name)
-        for column in group:
-            if column in references:
-                value, text = references[column]
-                ax.axhline(value, ls="--", lw=0.8, c="gray", label=text)
-        if all(c.startswith("reach_") for c in group):
-            ax.set_ylim(-0.05, 1.05)
-        ax.set(xlabel="decisions", title=", ".join(group) if len(group) <= 2 else group[0].split("_")[0] + "_...")
-        if len(group) > 1 or len(tables) > 1 or any(c in references for c in group):
-            ax.legend(fontsize=7)
-    for ax in axes.ravel()[len(groups):]:
-        ax.axis("off")
-    if title:
-        fig.suptitle(title)
+                kept = values.notna()
+                ax.plot(table["step"][kept], values[kept], marker="o" if len(table) <= 12 else None, ms=3,
+                        label=column)
+                if column in references:
+                    value, text = references[column]
+                    ax.axhline(value, ls="--", lw=0.8, c="gray", label=text)
+            if all(c.startswith("reach_") for c in group):
+                ax.set_ylim(-0.05, 1.05)
+            ax.set_title(group[0] if len(group) == 1 else ", ".join(c.removeprefix("reach_") for c in group),
+                         fontsize=9)
+            ax.set_xlabel("decisions")
+            if len(group) > 1 or any(c in references for c in group):
+                ax.legend(fontsize=6)
+        row[0].set_ylabel(label)
     fig.tight_layout()
     return fig
