@@ -8,7 +8,8 @@ import pandas as pd
 import pytest
 
 import drlurban  # noqa: F401  (registers the env)
-from drlurban.experiments.ablations import COMPARISONS, VARIANTS, format_summary, missing_inputs, plan, summary_table
+from drlurban.experiments.ablations import (COMPARISONS, VARIANTS, format_summary, missing_inputs, plan, summary_table,
+                                           variant_key)
 from drlurban.task.reward import default_reward_config, reward_terms
 from drlurban.vae.model import DEFAULT_WEIGHTS, resolve_weights
 
@@ -32,9 +33,9 @@ def test_each_comparison_runs_its_variants_with_the_same_budget_and_seeds():
     assert len(names) == len(set(names)) == 3 * len(VARIANTS)
     for comparison, (_, variants) in COMPARISONS.items():
         chosen = plan(steps=20_000, seeds=3, only=comparison)
-        assert sorted({f"{j.algo}-{j.variant}" for j in chosen}) == sorted(variants)
+        assert sorted({variant_key(j.algo, j.scenario, j.variant) for j in chosen}) == sorted(variants)
         assert {j.steps for j in chosen} == {20_000} and {j.seed for j in chosen} == {0, 1, 2}
-        assert {j.scenario for j in chosen} == {"dense"} and {j.obs for j in chosen} == {"latent"}
+        assert len({j.scenario for j in chosen}) == 1 and {j.obs for j in chosen} == {"latent"}
     k1 = next(j for j in jobs if j.name == "sac-dense-k1-s0")
     assert k1.env_config == {"frame_skip": 1, "max_steps": 2000}  # the episode keeps its 200 s (2000 x 1 tick x 0.1 s)
     assert next(j for j in jobs if j.name == "ddqn-dense-uniform-s1").overrides == {"exploration": "uniform"}
@@ -139,3 +140,43 @@ def test_the_ablations_are_scored_on_validation_and_compared_on_one_stream_only(
     assert table.loc[("validation", "sac-k1"), "seeds"] == 2 and table.loc[("validation", "sac-k10"), "seeds"] == 1
     assert table.loc[("test", "sac-base"), "seeds"] == 1 and table.loc[("test", "sac-k10"), "entrance"] == 0.5
     assert "(validation episodes)" in format_summary(table.reset_index()) and "(test episodes: " in format_summary(table.reset_index())
+
+
+def test_ddqn_empty_study_varies_one_setting_each_on_the_empty_roundabout():
+    jobs = plan(only="ddqn_empty")
+    assert {j.scenario for j in jobs} == {"empty"} and {j.algo for j in jobs} == {"ddqn"}
+    assert {j.steps for j in jobs} == {100_000} and {j.stream for j in jobs} == {"validation"}
+    by_variant = {j.variant: j for j in jobs if j.seed == 0}
+    assert by_variant["base"].name == "ddqn-empty-base-s0"
+    latent = {"observation_config": {"vae": "data/vae-paper/vae.pt"}}
+    assert by_variant["base"].overrides == {} and by_variant["base"].env_config == latent
+    assert by_variant["steer7"].env_config == {**latent, "discrete_steering": [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3]}
+    assert {by_variant[v].env_config["observation_config"]["vae"] for v in by_variant} == {"data/vae-paper/vae.pt"}
+    assert by_variant["kappa02"].overrides == {"temperature": 0.2}
+    assert by_variant["scale01"].overrides == {"reward_scale": 0.1}
+    assert by_variant["eps30k"].overrides == {"epsilon_decay_steps": 30_000}
+    env = gym.make("drlurban/Roundabout-v0", scenario="empty", action_type="discrete", observation="kinematic",
+                   config={"discrete_steering": by_variant["steer7"].env_config["discrete_steering"]})
+    assert env.action_space.n == 21 and (0.0, 0.2) in env.unwrapped.discrete_actions
+
+
+def test_choose_keeps_the_best_goal_share_on_validation_ties_going_back_through_the_checkpoints(tmp_path):
+    from drlurban.experiments.ablations import choose
+
+    variants = COMPARISONS["ddqn_empty"][1]
+    for i, name in enumerate(variants):
+        algo, scenario, variant = name.split("-")
+        for seed in range(3):  # base and steer7 tie at the goal; steer7 is ahead at the desired exit
+            checkpoints = {"base": [5] * 5 + [3] * 5, "steer7": [5] * 5 + [4] * 5}.get(variant, [2] * 10)
+            fake_run(tmp_path, algo, variant, seed, checkpoints, {}, stream="validation")
+            summary = json.loads((tmp_path / f"ddqn-dense-{variant}-s{seed}" / "summary.json").read_text())
+            summary["job"]["scenario"] = scenario
+            (tmp_path / f"ddqn-dense-{variant}-s{seed}" / "summary.json").write_text(json.dumps(summary))
+    table = summary_table(tmp_path)
+    assert choose(table, "ddqn_empty") == "ddqn-empty-steer7"
+    assert choose(table, "ddqn_empty", seeds=4) is None  # not every seed has finished
+    assert choose(table[table.variant != "ddqn-empty-eps30k"], "ddqn_empty") is None
+    test_only = table.assign(stream="test")
+    assert choose(test_only, "ddqn_empty") is None  # never chosen on the test stream
+    with pytest.raises(ValueError, match="unknown comparison 'ddqn'.*'ddqn_empty'"):
+        choose(table, "ddqn")

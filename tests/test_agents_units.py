@@ -121,6 +121,17 @@ def test_ddqn_huber_loss_is_linear_beyond_one():
     assert huber == pytest.approx(float((error - 0.5).mean()), rel=1e-5)  # |e| - 1/2 beyond 1
 
 
+def test_ddqn_reward_scale_regresses_onto_the_scaled_reward():
+    """reward_scale c: the loss is the one of the target c r + gamma Q'(s', argmax Q(s', .))."""
+    batch = random_batch(discrete=3)
+    agent = DDQN(LATENT, gym.spaces.Discrete(3), make_config("ddqn", {"reward_scale": 0.1, "loss": "mse"}), seed=0)
+    y = agent.td_target(0.1 * batch["reward"], batch["next_obs"], batch["terminated"])
+    q_sa = agent.q(batch["obs"]).gather(1, batch["action"].unsqueeze(1)).squeeze(1).detach()
+    assert float(agent.update(batch)["loss_q"]) == pytest.approx(float(((q_sa - y) ** 2).mean()), rel=1e-5)
+    with pytest.raises(ValueError, match="reward_scale"):
+        make_config("ddqn", {"reward_scale": 0.0})
+
+
 def test_ddqn_max_grad_norm_bounds_the_step():
     batch = random_batch(discrete=3)
     batch["reward"] = batch["reward"] * 100.0

@@ -41,6 +41,7 @@ CONFIG_RULES: dict[str, Rule] = {
     "epsilon_end": _FRACTION,
     "epsilon_decay_steps": integer(0),
     "temperature": number(0, low_open=True),
+    "reward_scale": number(0, low_open=True),
     "loss": choice(("huber", "mse")),
     "max_grad_norm": optional(number(0, low_open=True), "no clipping"),
     "dueling": flag(),

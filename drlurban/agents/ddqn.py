@@ -38,6 +38,11 @@ Paper (Chen, Yuan, Tomizuka 2019), Sec. IV-A (the algorithm), V-B (the network) 
   argmax_a' Q(s_{t+n}, a'; theta); theta'), the transitions written so by the training loop
   (`buffer.NStepTransitions`); `dueling=True` splits the last hidden layer into a value and
   an advantage stream (`DuelingQ`, Wang et al., 2016).
+* The reward's scale: the paper fixes the reward (eq. 16), not the scale Q is regressed in.
+  A decision earns up to about 20 (4 ticks of up to 5), so the TD errors mostly lie beyond
+  the Huber loss's delta of 1, where it is linear. `reward_scale=c` regresses onto c r
+  instead (y = c r + gamma ..., Q in units of c r): the greedy policy is the same for any
+  c > 0 with exact Q values, only the loss's quadratic zone and the gradients change.
 * Exploration: epsilon-greedy, except that "the random actions are sampled according to each
   action's Q values, where actions with bigger Q values will be sampled more frequently". The
   paper gives no formula; ours is a softmax over the Q values of the state, normalised to
@@ -84,6 +89,7 @@ class DDQNConfig:
     max_grad_norm: float | None = 10.0  # clip the gradient's norm to this before each step (None: no clip)
     dueling: bool = False  # True: the last hidden layer splits into a value and an advantage stream
     n_step: int = 1  # rewards summed in a target before it bootstraps (1: the paper's one-step target)
+    reward_scale: float = 1.0  # the rewards regressed on are r x this (Q in those units; 1: the task's own)
 
 
 #: the regression loss of Q(s, a; theta) onto y, by name
@@ -195,7 +201,7 @@ class DDQN(Agent):
         s, a, r = batch["obs"].flatten(1), batch["action"].long(), batch["reward"]
         s2, d = batch["next_obs"].flatten(1), batch["terminated"]
 
-        y = self.td_target(r, s2, d, batch.get("horizon"))
+        y = self.td_target(c.reward_scale * r, s2, d, batch.get("horizon"))
         q_sa = self.q(s).gather(1, a.unsqueeze(1)).squeeze(1)  # Q(s, a; theta)
         loss = LOSSES[c.loss](q_sa, y)
 

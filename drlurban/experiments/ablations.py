@@ -36,7 +36,16 @@ Comparisons (SAC unless said):
   state (the 64-d latent) against the velocity-aware bird-view with its own VAE, and against
   the latent with the ego's speed, its steering and the latent's change since the previous
   decision appended (observation_config.motion, drlurban.vae.latent). Its variants carry
-  their own budget (`Variant.steps`); `--steps` overrides every variant's.
+  their own budget (`Variant.steps`); `--steps` overrides every variant's;
+- `ddqn_empty`: why DDQN leaves the road after the second exit of the empty roundabout, one
+  candidate cause a variant, each changing one setting the paper leaves open (100 000
+  decisions): three steering levels against seven (-0.3 to 0.3 rad in steps of 0.1; the ring
+  needs about 0.21), the Q-weighted draw's temperature kappa 1 against 0.2, the rewards
+  regressed at scale 1 against 0.1 (the Huber loss's quadratic zone), epsilon decaying over
+  100 000 decisions against 30 000; on the paper-budget VAE, as the retrained agents will be.
+  `choose` picks among them by the rule written there, on validation episodes only.
+
+A variant's key is `<algo>-<name>`, or `<algo>-<scenario>-<name>` off the dense roundabout.
 
 The summary (`ablation-table`) gives, per variant and stream, the mean share of evaluation
 episodes reaching each checkpoint with its 95 % interval (the two-level bootstrap over seeds
@@ -77,14 +86,26 @@ class Variant:
     agent_config: dict | None = None
     needs: str | None = None  # a file the variant needs (relative to the project's root)
     steps: int | None = None  # its budget in decisions, where it is not DEFAULT_STEPS
+    scenario: str = "dense"
+
+    @property
+    def key(self) -> str:
+        return variant_key(self.algo, self.scenario, self.name)
+
+
+def variant_key(algo: str, scenario: str, name: str) -> str:
+    """How a variant is named in VARIANTS, COMPARISONS and the summary."""
+    return f"{algo}-{name}" if scenario == "dense" else f"{algo}-{scenario}-{name}"
 
 
 def _latent(birdview: dict, vae: str) -> dict:
     return {"observation_config": {"vae": vae, "birdview": birdview}}
 
 
+DDQN_STUDY_STEPS = 100_000
+STUDY_LATENT = {"observation_config": {"vae": PAPER_BUDGET_VAE}}  # the studies run on the paper-budget VAE
 SAC_BASE = Variant("sac", "base")
-VARIANTS = {v.algo + "-" + v.name: v for v in [
+VARIANTS = {v.key: v for v in [
     SAC_BASE,
     Variant("sac", "ro_linear", {"reward": {"off_route_shape": "linear"}}),
     Variant("sac", "ro_quadratic", {"reward": {"off_route_shape": "quadratic"}}),
@@ -103,6 +124,12 @@ VARIANTS = {v.algo + "-" + v.name: v for v in [
     Variant("ddqn", "uniform", agent_config={"exploration": "uniform"}),
     Variant("ddqn", "mse", agent_config={"loss": "mse", "max_grad_norm": None}),
     Variant("ddqn", "gamma099", agent_config={"gamma": 0.99}),
+    *[Variant("ddqn", name, {**STUDY_LATENT, **env}, agent, needs=PAPER_BUDGET_VAE, steps=DDQN_STUDY_STEPS, scenario="empty")
+      for name, env, agent in [("base", {}, None),
+                               ("steer7", {"discrete_steering": [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3]}, None),
+                               ("kappa02", {}, {"temperature": 0.2}),
+                               ("scale01", {}, {"reward_scale": 0.1}),
+                               ("eps30k", {}, {"epsilon_decay_steps": 30_000})]],
     Variant("td3", "base"),
     Variant("td3", "gaussian", agent_config={"exploration": "gaussian"}),
 ]}
@@ -121,6 +148,10 @@ COMPARISONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "perception": ("paper-budget VAE, 200k decisions: the paper's state vs speed-stretched boxes vs "
                    "+ speed, steering and the latent's change",
                    ("sac-vae_paper", "sac-vae_paper_velocity", "sac-vae_paper_motion")),
+    "ddqn_empty": ("DDQN, empty roundabout, 100k decisions: the paper-faithful settings vs 7 steering levels vs "
+                   "kappa 0.2 vs rewards x 0.1 vs epsilon over 30k",
+                   ("ddqn-empty-base", "ddqn-empty-steer7", "ddqn-empty-kappa02", "ddqn-empty-scale01",
+                    "ddqn-empty-eps30k")),
 }
 
 
@@ -140,12 +171,12 @@ def plan(steps: int | None = None, seeds: int = DEFAULT_SEEDS, only: str | None 
             raise ValueError(f"unknown ablation(s) {sorted(unknown)}; accepted: comparisons {sorted(COMPARISONS)}, "
                              f"variants {sorted(VARIANTS)} or job names like {jobs[0].name!r}")
         chosen = {v for c in wanted & set(COMPARISONS) for v in COMPARISONS[c][1]} | (wanted & set(VARIANTS))
-        jobs = [j for j in jobs if f"{j.algo}-{j.variant}" in chosen or j.name in wanted]
+        jobs = [j for j in jobs if variant_key(j.algo, j.scenario, j.variant) in chosen or j.name in wanted]
     return jobs
 
 
 def _job(variant: Variant, seed: int, steps: int) -> Job:
-    return Job(variant.algo, "dense", seed, steps, variant=variant.name, stream="validation",
+    return Job(variant.algo, variant.scenario, seed, steps, variant=variant.name, stream="validation",
                env_config=variant.env_config or {}, overrides=variant.agent_config or {})
 
 
@@ -153,7 +184,7 @@ def missing_inputs(jobs: list[Job]) -> list[str]:
     """Files some job needs that are not there (e.g. the velocity variant's VAE)."""
     from drlurban.vae.model import resolve_weights
 
-    needed = {VARIANTS[f"{j.algo}-{j.variant}"].needs for j in jobs} - {None}
+    needed = {VARIANTS[variant_key(j.algo, j.scenario, j.variant)].needs for j in jobs} - {None}
     return sorted(n for n in needed if not resolve_weights(n).is_file())
 
 
@@ -168,7 +199,7 @@ def summary_table(results: Path = RESULTS) -> pd.DataFrame:
     by_variant: dict[tuple[str, str], list[dict]] = {}
     for run in load_runs(results):
         job = run["summary"]["job"]
-        key = (run["summary"].get("stream", "test"), f"{job['algo']}-{job.get('variant') or 'base'}")
+        key = (run["summary"].get("stream", "test"), variant_key(job["algo"], job["scenario"], job.get("variant") or "base"))
         by_variant.setdefault(key, []).append(run)
     rows = []
     for comparison, (question, variants) in COMPARISONS.items():
@@ -199,6 +230,26 @@ def _summary_row(comparison: str, stream: str, v: str, variants: tuple[str, ...]
         row[kind] = kinds[kind]
     row["rear_end_per_episode"] = row["rear_end"] / row["episodes"]
     return row
+
+
+CHOICE_RULE = ("on the validation stream only, among the comparison's variants with all their seeds finished: "
+               "the highest mean goal share; ties go to the higher share at the checkpoint before it (desired exit "
+               "back to entrance), then to the paper's setting, then to the variant listed first")
+
+
+def choose(table: pd.DataFrame, comparison: str, seeds: int = DEFAULT_SEEDS) -> str | None:
+    """The variant of `comparison` that the ablations keep, by CHOICE_RULE (written before
+    any test episode of the choice is read): `table` is `summary_table()`'s. None while some
+    variant has fewer than `seeds` finished seeds on the validation stream."""
+    if comparison not in COMPARISONS:
+        raise ValueError(f"unknown comparison {comparison!r}; accepted: {sorted(COMPARISONS)}")
+    variants = COMPARISONS[comparison][1]
+    rows = table[(table.get("comparison") == comparison) & (table.get("stream") == "validation")] if len(table) else table
+    done = {r.variant: r for r in rows.itertuples() if r.seeds >= seeds}
+    if set(done) != set(variants):
+        return None
+    order = list(reversed(CHECKPOINTS))  # goal first, then desired exit back to entrance
+    return max(variants, key=lambda v: (*(getattr(done[v], c) for c in order), v == variants[0], -variants.index(v)))
 
 
 def format_summary(table: pd.DataFrame) -> str:
