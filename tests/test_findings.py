@@ -96,6 +96,9 @@ def test_failures_are_added_up_per_algorithm_and_budget():
                                "collision, 0 off route, 20 off road, 0 at the time limit.")
     assert "25 rear-end, 0 hit from behind, 25 side; rear-end collisions are 50 % of them and 36 % of the failed" in sac_line
     assert "collisions:" not in td3_line.lower()
+    odd = failures.assign(**{"end: other": [0, 3, 0]})
+    odd.loc[1, "episodes"] += 3
+    assert "20 off road, 0 at the time limit, 3 by another cause." in F.failure_sentences(F.failure_findings(odd))[0]
 
 
 def summary_row(comparison, stream, variant, paper, goal, goal_low, goal_high, collisions=10, rear_end=5):

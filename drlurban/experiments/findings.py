@@ -225,6 +225,8 @@ def failure_sentences(findings: pd.DataFrame) -> list[str]:
     lines = []
     for r in findings.to_dict("records"):
         others = [f"{r['end: ' + t]} {WORDS.get(t, t)}" for t in TERMINATIONS if t not in ("goal", "collision")]
+        if r.get("end: other"):  # a cause outside TERMINATIONS (failure_table's "end: other")
+            others.append(f"{int(r['end: other'])} by another cause")
         line = (f"{r['label']}: {r['episodes']} test episodes, {r['end: goal']} at the goal; of the {r['failures']} "
                 f"that failed, {r['end: collision']} ended in a collision, " + ", ".join(others) + ".")
         if r["end: collision"]:
