@@ -84,3 +84,143 @@ def test_unfilled_student_notebook_fails_readably(made, tmp_path):
         # every failing check names the function to write, not an error deep inside the grader
         gaps = re.findall(r"NotImplementedError: (\w+): replace this line with your code", question["output"])
         assert len(gaps) == failures, question["output"]
+
+
+# -- wrong answers --------------------------------------------------------------------------
+def questions(name: str) -> tuple[list[str], dict[str, dict]]:
+    """An instructor notebook read by its Otter markers: the code cells before the first question
+    (the imports), and for each question (by name, in order) its answer cells and its checks, each
+    check as (hidden, source)."""
+    nb = nbformat.read(make_assignments.SOURCE / name / f"{name}.ipynb", as_version=4)
+    setup, found, current, part = [], {}, None, None
+    for cell in nb.cells:
+        text = cell.source.strip()
+        if cell.cell_type == "raw":
+            if text.startswith("# BEGIN QUESTION"):
+                current = re.search(r"^name:\s*(\S+)", text, re.M).group(1)
+                found[current] = {"answer": [], "checks": []}
+            elif text.startswith("# END QUESTION"):
+                current = None
+            elif text.startswith(("# BEGIN SOLUTION", "# BEGIN TESTS")):
+                part = "answer" if "SOLUTION" in text else "checks"
+            elif text.startswith(("# END SOLUTION", "# END TESTS")):
+                part = None
+        elif cell.cell_type == "code":
+            if current is None and not found:
+                setup.append(cell.source)
+            elif current is not None and part == "answer":
+                found[current]["answer"].append(cell.source)
+            elif current is not None and part == "checks":
+                found[current]["checks"].append(("hidden: true" in text.split("# END TEST CONFIG")[0] and
+                                                 text.startswith('""" # BEGIN TEST CONFIG'), cell.source))
+    return setup, found
+
+
+def failed_checks(name: str, question: str, answer: str | None = None, stop: str | None = None) -> list[tuple[bool, str]]:
+    """Run one question's checks in this process on the notebook's solutions, with `answer` (code
+    that redefines the question's function) in place of its solution; (hidden, message) for each
+    failed check. `stop="visible"` stops at the first failed visible check and skips the hidden
+    ones; `stop="hidden"` runs every visible check and the hidden ones up to the first failure."""
+    setup, found = questions(name)
+    namespace: dict = {}
+    for source in setup + [s for q in found.values() for s in q["answer"]] + ([answer] if answer else []):
+        exec(source, namespace)
+    checks = sorted(found[question]["checks"], key=lambda check: check[0])  # the visible ones first
+    failed = []
+    for hidden, source in checks:
+        if stop == "visible" and (hidden or failed):
+            break
+        if stop == "hidden" and hidden and any(h for h, _ in failed):
+            break
+        try:
+            exec(source, dict(namespace))
+        except Exception as error:  # a check fails by raising, as under Otter
+            failed.append((hidden, f"{type(error).__name__}: {error}"))
+    return failed
+
+
+#: Plausible wrong answers, by (assignment, question): the answer, and where it must be caught:
+#: "visible" (a check the student sees fails) or "hidden" (every visible check passes it, and a
+#: hidden check fails). Each answer redefines the question's function in the notebook's namespace.
+WRONG = {
+    ("00_task_reward", "speed"): {
+        "no fold": ("visible", "def speed_term(speed, heading_error, limit=5.0):\n    return float(speed * np.cos(heading_error))"),
+        "clipped at the limit": ("visible", "def speed_term(speed, heading_error, limit=5.0):\n    return float(min(speed * np.cos(heading_error), limit))"),
+        "the speed folded, then projected": ("visible", "def speed_term(speed, heading_error, limit=5.0):\n    v = 2 * limit - speed if speed > limit else speed\n    return float(v * np.cos(heading_error))"),
+        "the speed, not along the route": ("visible", "def speed_term(speed, heading_error, limit=5.0):\n    return float(2 * limit - speed if speed > limit else speed)"),
+        "10 - r_v whatever the limit": ("hidden", "def speed_term(speed, heading_error, limit=5.0):\n    v = speed * np.cos(heading_error)\n    return float(10 - v if v > 5 else v)"),
+        "limit=None not handled": ("hidden", "def speed_term(speed, heading_error, limit=5.0):\n    v = speed * np.cos(heading_error)\n    return float(2 * limit - v if v > limit else v)"),
+        "folded on |r_v|": ("hidden", "def speed_term(speed, heading_error, limit=5.0):\n    v = speed * np.cos(heading_error)\n    return float(2 * limit - abs(v) if limit is not None and abs(v) > limit else v)"),
+    },
+    ("00_task_reward", "reward"): {
+        "the printed sign of r_alpha": ("visible", "def tick_reward(speed, heading_error, steering, collided, route_distance, off_route_shape='discrete'):\n    return {'r_v': speed_term(speed, heading_error), 'r_alpha': 0.5 * steering**2, 'r_c': -10.0 if collided else 0.0, 'r_o': -1.0 if route_distance > 2 else 0.0, 'c': -0.1}"),
+        "|alpha| for alpha^2": ("visible", "def tick_reward(speed, heading_error, steering, collided, route_distance, off_route_shape='discrete'):\n    return {'r_v': speed_term(speed, heading_error), 'r_alpha': -0.5 * abs(steering), 'r_c': -10.0 if collided else 0.0, 'r_o': -1.0 if route_distance > 2 else 0.0, 'c': -0.1}"),
+        "no constant": ("visible", "def tick_reward(speed, heading_error, steering, collided, route_distance, off_route_shape='discrete'):\n    return {'r_v': speed_term(speed, heading_error), 'r_alpha': -0.5 * steering**2, 'r_c': -10.0 if collided else 0.0, 'r_o': -1.0 if route_distance > 2 else 0.0, 'c': 0.0}"),
+        "the speed, not along the route": ("visible", "def tick_reward(speed, heading_error, steering, collided, route_distance, off_route_shape='discrete'):\n    return {'r_v': speed_term(speed, 0.0), 'r_alpha': -0.5 * steering**2, 'r_c': -10.0 if collided else 0.0, 'r_o': -1.0 if route_distance > 2 else 0.0, 'c': -0.1}"),
+        "r_o from 2 m on": ("hidden", "def tick_reward(speed, heading_error, steering, collided, route_distance, off_route_shape='discrete'):\n    r = tick_solution(speed, heading_error, steering, collided, route_distance, off_route_shape)\n    if off_route_shape == 'discrete':\n        r['r_o'] = -1.0 if route_distance >= 2 else 0.0\n    return r"),
+        "linear and quadratic in metres, not in D": ("hidden", "def tick_reward(speed, heading_error, steering, collided, route_distance, off_route_shape='discrete'):\n    r = tick_solution(speed, heading_error, steering, collided, route_distance, off_route_shape)\n    r['r_o'] = {'linear': -route_distance, 'quadratic': -route_distance**2}.get(off_route_shape, r['r_o'])\n    return r"),
+        "an unknown shape taken as discrete": ("hidden", "def tick_reward(speed, heading_error, steering, collided, route_distance, off_route_shape='discrete'):\n    shape = off_route_shape if off_route_shape in ('linear', 'quadratic') else 'discrete'\n    return tick_solution(speed, heading_error, steering, collided, route_distance, shape)"),
+    },
+    ("00_task_reward", "checkpoint"): {
+        "tolerance ignored": ("visible", "def checkpoint_reached(progress, distance, checkpoint_s, tolerance=4.5):\n    return int(np.sum(np.asarray(checkpoint_s) <= progress))"),
+        "the index, not the count": ("visible", "def checkpoint_reached(progress, distance, checkpoint_s, tolerance=4.5):\n    return 0 if distance > tolerance else max(0, int(np.sum(np.asarray(checkpoint_s) <= progress)) - 1)"),
+        "a numpy integer": ("visible", "def checkpoint_reached(progress, distance, checkpoint_s, tolerance=4.5):\n    return np.int64(0) if distance > tolerance else np.sum(np.asarray(checkpoint_s) <= progress)"),
+        "4.5 m whatever the tolerance": ("visible", "def checkpoint_reached(progress, distance, checkpoint_s, tolerance=4.5):\n    return 0 if distance > 4.5 else int(np.sum(np.asarray(checkpoint_s) <= progress))"),
+        "passed only beyond s_k": ("hidden", "def checkpoint_reached(progress, distance, checkpoint_s, tolerance=4.5):\n    return 0 if distance > tolerance else int(np.sum(np.asarray(checkpoint_s) < progress))"),
+        "the tolerance itself off": ("hidden", "def checkpoint_reached(progress, distance, checkpoint_s, tolerance=4.5):\n    return 0 if distance >= tolerance else int(np.sum(np.asarray(checkpoint_s) <= progress))"),
+    },
+    ("06_statistics", "share"): {
+        "episodes pooled": ("visible", "def checkpoint_share(checkpoints, k):\n    return float(np.mean(np.concatenate([np.asarray(c) for c in checkpoints]) >= k))"),
+        "ending at k, not reaching it": ("visible", "def checkpoint_share(checkpoints, k):\n    return float(np.mean([np.mean(np.asarray(c) == k) for c in checkpoints]))"),
+        "beyond k": ("visible", "def checkpoint_share(checkpoints, k):\n    return float(np.mean([np.mean(np.asarray(c) > k) for c in checkpoints]))"),
+        "numpy arrays only": ("hidden", "def checkpoint_share(checkpoints, k):\n    return float(np.mean([(c >= k).mean() for c in checkpoints]))"),
+        "the median of the seeds": ("hidden", "def checkpoint_share(checkpoints, k):\n    return float(np.median([np.mean(np.asarray(c) >= k) for c in checkpoints]))"),
+    },
+    ("06_statistics", "wilson"): {
+        "the normal (Wald) interval": ("visible", "def wilson(successes, n, z=Z95):\n    p = successes / n\n    h = z * np.sqrt(p * (1 - p) / n)\n    return (max(0.0, p - h), min(1.0, p + h))"),
+        "z of 90 %": ("visible", "def wilson(successes, n, z=1.6448536269514722):\n    return wilson_solution(successes, n, z)"),
+        "z fixed inside": ("visible", "def wilson(successes, n, z=Z95):\n    return wilson_solution(successes, n, 1.96)"),
+        "no z^2 / 4n^2": ("visible", "def wilson(successes, n, z=Z95):\n    p = successes / n\n    d = 1 + z**2 / n\n    c, h = (p + z**2 / (2 * n)) / d, z * np.sqrt(p * (1 - p) / n) / d\n    return (max(0.0, c - h), min(1.0, c + h))"),
+        "z rounded to 1.96": ("visible", "def wilson(successes, n, z=1.96):\n    return wilson_solution(successes, n, z)"),
+        "the formula's bounds as they come": ("hidden", "def wilson(successes, n, z=Z95):\n    p = successes / n\n    d = 1 + z**2 / n\n    c, h = (p + z**2 / (2 * n)) / d, z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / d\n    return (float(c - h), float(c + h))"),
+        "clipped, not exact at 0 and n": ("hidden", "def wilson(successes, n, z=Z95):\n    p = successes / n\n    d = 1 + z**2 / n\n    c, h = (p + z**2 / (2 * n)) / d, z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / d\n    return (max(0.0, float(c - h)), min(1.0, float(c + h)))"),
+    },
+    ("06_statistics", "bootstrap"): {
+        "one level: the episodes pooled": ("visible", "def two_level_interval(outcomes, resamples=10_000, seed=0):\n    x = np.concatenate([np.asarray(o, float) for o in outcomes])\n    if len(outcomes) == 1:\n        return (float(x.mean()), *wilson(int(x.sum()), x.size))\n    m = np.random.default_rng(seed).binomial(x.size, x.mean(), size=resamples) / x.size\n    return (float(x.mean()), float(np.percentile(m, 2.5)), float(np.percentile(m, 97.5)))"),
+        "the episodes alone, within each seed": ("visible", "def two_level_interval(outcomes, resamples=10_000, seed=0):\n    k = np.array([np.sum(o) for o in outcomes]); n = np.array([len(o) for o in outcomes])\n    if len(n) == 1:\n        return (k[0] / n[0], *wilson(int(k[0]), int(n[0])))\n    m = (np.random.default_rng(seed).binomial(n, k / n, size=(resamples, len(n))) / n).mean(axis=1)\n    return (float(np.mean(k / n)), float(np.percentile(m, 2.5)), float(np.percentile(m, 97.5)))"),
+        "not seeded": ("visible", "def two_level_interval(outcomes, resamples=10_000, seed=0):\n    return bootstrap_solution(outcomes, resamples, int(np.random.default_rng().integers(2**31)))"),
+        "a bootstrap for one seed too": ("visible", "def two_level_interval(outcomes, resamples=10_000, seed=0):\n    return bootstrap_solution(list(outcomes) * 2, resamples, seed) if len(outcomes) == 1 else bootstrap_solution(outcomes, resamples, seed)"),
+        "one level: the seeds' shares alone": ("hidden", "def two_level_interval(outcomes, resamples=10_000, seed=0):\n    s = np.array([np.mean(o) for o in outcomes])\n    if len(s) == 1:\n        return (float(s[0]), *wilson(int(np.sum(outcomes[0])), len(outcomes[0])))\n    m = s[np.random.default_rng(seed).integers(0, len(s), size=(resamples, len(s)))].mean(axis=1)\n    return (float(s.mean()), float(np.percentile(m, 2.5)), float(np.percentile(m, 97.5)))"),
+        "the drawn episodes pooled": ("hidden", "def two_level_interval(outcomes, resamples=10_000, seed=0):\n    k = np.array([np.sum(o) for o in outcomes]); n = np.array([len(o) for o in outcomes])\n    if len(n) == 1:\n        return (k[0] / n[0], *wilson(int(k[0]), int(n[0])))\n    rng = np.random.default_rng(seed)\n    d = rng.integers(0, len(n), size=(resamples, len(n)))\n    m = rng.binomial(n[d], k[d] / n[d]).sum(axis=1) / n[d].sum(axis=1)\n    return (float(np.mean(k / n)), float(np.percentile(m, 2.5)), float(np.percentile(m, 97.5)))"),
+        "the 5th and 95th percentiles": ("hidden", "def two_level_interval(outcomes, resamples=10_000, seed=0):\n    k = np.array([np.sum(o) for o in outcomes]); n = np.array([len(o) for o in outcomes])\n    if len(n) == 1:\n        return (k[0] / n[0], *wilson(int(k[0]), int(n[0])))\n    rng = np.random.default_rng(seed)\n    d = rng.integers(0, len(n), size=(resamples, len(n)))\n    m = (rng.binomial(n[d], k[d] / n[d]) / n[d]).mean(axis=1)\n    return (float(np.mean(k / n)), float(np.percentile(m, 5)), float(np.percentile(m, 95)))"),
+    },
+}
+#: The solutions under another name, for wrong answers that change one part of them.
+SOLUTION_ALIASES = "tick_solution = globals().get('tick_reward')\nwilson_solution = globals().get('wilson')\nbootstrap_solution = globals().get('two_level_interval')\n"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, question", sorted(WRONG))
+def test_solutions_pass_every_check_here(name, question):
+    """The checks run in this process as under Otter: the solutions fail none of them."""
+    assert failed_checks(name, question) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, question, label", sorted((n, q, label) for (n, q), answers in WRONG.items() for label in answers))
+def test_wrong_answer_is_caught(name, question, label):
+    where, answer = WRONG[name, question][label]
+    failed = failed_checks(name, question, SOLUTION_ALIASES + answer, stop=where)
+    visible = [message for hidden, message in failed if not hidden]
+    if where == "visible":
+        assert visible, f"{name} {question}: {label!r} passes every visible check"
+    else:
+        assert not visible, f"{name} {question}: {label!r} should pass the visible checks, fails {visible}"
+        assert failed, f"{name} {question}: {label!r} passes every check, hidden ones too"
+
+
+def test_every_new_question_has_wrong_answers():
+    for name in ("00_task_reward", "06_statistics"):
+        for question in questions(name)[1]:
+            hidden = [where for where in WRONG.get((name, question), {}).values() if where[0] == "hidden"]
+            assert len(WRONG.get((name, question), {})) >= 3 and hidden, (name, question)
