@@ -180,3 +180,17 @@ def test_choose_keeps_the_best_goal_share_on_validation_ties_going_back_through_
     assert choose(test_only, "ddqn_empty") is None  # never chosen on the test stream
     with pytest.raises(ValueError, match="unknown comparison 'ddqn'.*'ddqn_empty'"):
         choose(table, "ddqn")
+
+
+def test_the_written_summary_states_its_findings_from_its_own_table(tmp_path):
+    from drlurban.experiments.ablations import write_summary
+
+    fake_run(tmp_path, "sac", "base", 0, [5] * 3 + [1] * 7, {"rear_end": 4, "side": 3}, stream="validation")
+    fake_run(tmp_path, "sac", "k10", 0, [1] * 10, {"side": 10}, stream="validation")
+    write_summary(tmp_path)
+    text = (tmp_path / "summary.md").read_text()
+    assert "## Findings" in text and "validation stream (where choices are made): frame_skip" in text
+    assert "frame_skip, validation stream: sac-k10 against sac-base (the paper's setting)" in text
+    assert "goal         0 % [0 %, 28 %] against 30 % [11 %, 60 %]: sac-base ahead, the intervals overlap" in text
+    assert "10 of 10 episodes (0 rear-end) against 7 of 10 (4 rear-end)" in text
+    assert pd.read_csv(tmp_path / "summary.csv").shape[0] == 2

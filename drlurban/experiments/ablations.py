@@ -289,8 +289,21 @@ def write_summary(results: Path = RESULTS) -> pd.DataFrame:
                   "`validation` (the ablations' stream), or `test` for the runs scored on the success table's "
                   "episodes before the validation stream existed, kept until they are trained again "
                   "(README.md says how).\n\n")
-        (Path(results) / "summary.md").write_text(header + format_summary(table) + "\n")
+        (Path(results) / "summary.md").write_text(header + format_summary(table) + "\n" + _findings(Path(results) / "summary.csv"))
     return table
+
+
+def _findings(summary_csv: Path) -> str:
+    """The summary's findings in words (drlurban.experiments.findings), read back from the CSV
+    just written: which streams, and each variant against the paper's setting."""
+    from drlurban.experiments.findings import ablation_findings, ablation_sentences, read_ablation_summary, stream_sentences
+
+    summary = read_ablation_summary(summary_csv)
+    blocks = ablation_sentences(ablation_findings(summary))
+    return ("## Findings\n\nWritten from the table above by the same command "
+            "(`drlurban/experiments/findings.py`; notebook 08 prints the same): which variant is ahead at "
+            "each checkpoint and whether the two 95 % intervals overlap. Overlapping intervals do not show a "
+            "difference.\n\n" + "\n".join(stream_sentences(summary)) + "\n\n```\n" + "\n\n".join(blocks) + "\n```\n")
 
 
 # -- command line -----------------------------------------------------------------------
