@@ -1,7 +1,9 @@
 """The course assignments (notebooks/assignments), through Otter as an instructor uses them:
 the instructor notebooks pass all their checks, the committed student notebooks are what
 `scripts/make_assignments.py` makes of them, and a student notebook with its gaps unfilled
-scores 0 with a readable message for every check instead of crashing the grader."""
+scores 0 with a readable message for every check instead of crashing the grader. For the
+questions of `WRONG`, plausible wrong answers are each caught by a check: a visible one, or
+for those that pass the visible checks, a hidden one."""
 
 from __future__ import annotations
 
@@ -23,8 +25,8 @@ NAMES = make_assignments.assignment_names()
 ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
 
 
-def test_five_assignments_each_handed_out():
-    assert len(NAMES) >= 5, NAMES
+def test_seven_assignments_each_handed_out():
+    assert len(NAMES) >= 7, NAMES
     student = sorted(p.name for p in (make_assignments.ASSIGNMENTS / "student").iterdir() if p.is_dir())
     assert student == NAMES, "every instructor notebook has a committed student notebook, and no other is there"
     for name in NAMES:
