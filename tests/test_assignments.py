@@ -141,7 +141,8 @@ def failed_checks(name: str, question: str, answer: str | None = None, stop: str
     return failed
 
 
-#: Plausible wrong answers, by (assignment, question): the answer, and where it must be caught:
+#: Plausible wrong answers, by (assignment, question), for every question of the two newest
+#: assignments and for 03_ddqn: the answer, and where it must be caught:
 #: "visible" (a check the student sees fails) or "hidden" (every visible check passes it, and a
 #: hidden check fails). Each answer redefines the question's function in the notebook's namespace.
 WRONG = {
@@ -170,6 +171,21 @@ WRONG = {
         "4.5 m whatever the tolerance": ("visible", "def checkpoint_reached(progress, distance, checkpoint_s, tolerance=4.5):\n    return 0 if distance > 4.5 else int(np.sum(np.asarray(checkpoint_s) <= progress))"),
         "passed only beyond s_k": ("hidden", "def checkpoint_reached(progress, distance, checkpoint_s, tolerance=4.5):\n    return 0 if distance > tolerance else int(np.sum(np.asarray(checkpoint_s) < progress))"),
         "the tolerance itself off": ("hidden", "def checkpoint_reached(progress, distance, checkpoint_s, tolerance=4.5):\n    return 0 if distance >= tolerance else int(np.sum(np.asarray(checkpoint_s) <= progress))"),
+    },
+    ("03_ddqn", "target"): {
+        "DQN's max": ("visible", "def double_dqn_target(r, s2, d, q_online, q_target, gamma=0.99):\n    with torch.no_grad():\n        return r + gamma * (1.0 - d) * q_target(s2).max(dim=1).values"),
+        "no terminal mask": ("visible", "def double_dqn_target(r, s2, d, q_online, q_target, gamma=0.99):\n    with torch.no_grad():\n        return r + gamma * q_target(s2).gather(1, q_online(s2).argmax(dim=1, keepdim=True)).squeeze(1)"),
+        "with its gradient": ("visible", "def double_dqn_target(r, s2, d, q_online, q_target, gamma=0.99):\n    return r + gamma * (1.0 - d) * q_target(s2).gather(1, q_online(s2).argmax(dim=1, keepdim=True)).squeeze(1)"),
+    },
+    ("03_ddqn", "probabilities"): {
+        "uniform": ("visible", "def q_weighted_probabilities(q, temperature=1.0):\n    return np.full(len(q), 1.0 / len(q))"),
+        "the raw Q values": ("visible", "def q_weighted_probabilities(q, temperature=1.0):\n    p = np.exp((np.asarray(q, float) - np.max(q)) / temperature)\n    return p / p.sum()"),
+        "exp without the largest logit taken off": ("hidden", "def q_weighted_probabilities(q, temperature=1.0):\n    q = np.asarray(q, float)\n    if q.max() == q.min():\n        return np.full(q.size, 1.0 / q.size)\n    p = np.exp((q - q.min()) / (q.max() - q.min()) / temperature)\n    return p / p.sum()"),
+    },
+    ("03_ddqn", "explore"): {
+        "uniform random actions": ("visible", "def explore(q, epsilon, rng, temperature=1.0):\n    return int(np.argmax(q)) if rng.random() >= epsilon else int(rng.integers(len(q)))"),
+        "epsilon the greedy share": ("visible", "def explore(q, epsilon, rng, temperature=1.0):\n    return int(np.argmax(q)) if rng.random() < epsilon else int(rng.choice(len(q), p=q_weighted_probabilities(q, temperature)))"),
+        "numpy's global generator": ("hidden", "def explore(q, epsilon, rng, temperature=1.0):\n    return int(np.argmax(q)) if np.random.random() >= epsilon else int(np.random.choice(len(q), p=q_weighted_probabilities(q, temperature)))"),
     },
     ("06_statistics", "share"): {
         "episodes pooled": ("visible", "def checkpoint_share(checkpoints, k):\n    return float(np.mean(np.concatenate([np.asarray(c) for c in checkpoints]) >= k))"),
@@ -209,6 +225,7 @@ def test_solutions_pass_every_check_here(name, question):
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # a wrong answer may overflow
 @pytest.mark.parametrize("name, question, label", sorted((n, q, label) for (n, q), answers in WRONG.items() for label in answers))
 def test_wrong_answer_is_caught(name, question, label):
     where, answer = WRONG[name, question][label]
