@@ -572,9 +572,27 @@ def test_final_stand_is_the_standing_tail():
     assert len(final_stand(pd.DataFrame({"speed": [0.0, 0.0]}))) == 2
 
 
+def test_value_trace_reads_the_ddpg_critic_on_the_front_view():
+    from drlurban.agents.value_trace import action_value, value_trace
+
+    env = gym.make("drlurban/Roundabout-v0", scenario="empty", observation="front", action_type="continuous",
+                   config={"max_steps": 5})
+    torch.manual_seed(0)
+    agent = DDPG(env.observation_space, env.action_space, seed=0)
+    trace = value_trace(agent, env, seed=3, gamma=0.9)
+    obs, _ = env.reset(seed=3)
+    action = agent.act(obs)
+    with torch.no_grad():
+        s, _ = agent.obs_tensor(obs)
+        q = float(agent.critic(s, torch.as_tensor(action, dtype=torch.float32).reshape(1, -1)))
+    assert trace["q"].iat[0] == pytest.approx(q) == pytest.approx(action_value(agent, obs, action))
+
+
 def test_value_trace_refuses_agents_without_a_critic_it_reads():
     from drlurban.agents.value_trace import value_trace
 
-    agent = DDPG(IMAGE, ACTION)
-    with pytest.raises(ValueError, match=r"'ddpg'.*|.*'ddpg'"):
-        value_trace(agent, None, seed=0)
+    class Scripted:
+        name = "scripted"
+
+    with pytest.raises(ValueError, match=r"reads the critic of \['ddqn', 'td3', 'sac', 'ddpg'\], not of 'scripted'"):
+        value_trace(Scripted(), None, seed=0)

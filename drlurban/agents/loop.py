@@ -3,7 +3,7 @@
     for t = 0 .. steps - 1:
         a = uniformly random while t < learning_starts, else the agent's exploration
         take a for one decision; store (s, a, r, s', d) in the replay buffer D
-        once t >= learning_starts: one gradient step on a mini-batch from D
+        once t >= learning_starts and D holds a mini-batch: one gradient step on a mini-batch from D
         at an episode's end: reset the env (the next training seed)
         every eval_every decisions: score the greedy policy, append a row to progress.csv
         every agent_every decisions: save the agent (agents/step-N.pt)

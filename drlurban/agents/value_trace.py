@@ -10,7 +10,7 @@ acts on a wrong belief: a car that stops and stands until the time limit while Q
 overestimates the worth of standing (whose true value, at c = -0.1 a tick, is about -40).
 
 Q is DDQN's Q(s, a; theta); for TD3 and SAC the smaller of the two critics, the value their
-targets use. SAC's soft Q also counts the entropy bonus -alpha log pi of the steps to come,
+targets use; for DDPG its one critic Q(s, a; theta^Q) on the front-view image. SAC's soft Q also counts the entropy bonus -alpha log pi of the steps to come,
 so it sits a little below G_t where the critic is right. An episode cut by the time limit
 ends G_t there, which makes the last G_t too low by the value of the state it stopped in.
 """
@@ -24,7 +24,7 @@ import torch
 from drlurban.agents.evaluation import torch_threads
 
 #: the agents whose critic `action_value` reads
-SUPPORTED = ("ddqn", "td3", "sac")
+SUPPORTED = ("ddqn", "td3", "sac", "ddpg")
 
 
 def _check_supported(agent) -> None:
@@ -40,6 +40,8 @@ def action_value(agent, obs, action) -> float:
         return float(agent.q_values(obs)[int(action)])
     s, _ = agent.obs_tensor(obs)
     a = torch.as_tensor(np.asarray(action, dtype=np.float32), device=s.device).reshape(1, -1)
+    if agent.name == "ddpg":
+        return float(agent.critic(s, a).squeeze())
     return float(agent.q(torch.cat([s.flatten(1), a], dim=1)).min(dim=0).values.squeeze())
 
 

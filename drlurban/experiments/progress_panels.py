@@ -86,6 +86,7 @@ def progress_panels(runs: dict[str, Progress], columns, *, references: dict[str,
             ax.set_title(group[0] if len(group) == 1 else ", ".join(c.removeprefix("reach_") for c in group),
                          fontsize=9)
             ax.set_xlabel("decisions")
+            ax.ticklabel_format(axis="y", useOffset=False)  # a near-constant column reads as its values, not "+6.2e1"
             if len(group) > 1 or any(c in references for c in group):
                 ax.legend(fontsize=6)
         row[0].set_ylabel(label)
