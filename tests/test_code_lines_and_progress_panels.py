@@ -1,6 +1,7 @@
 """The notebooks' helpers that point at code lines and plot progress.csv columns."""
 
 import inspect
+from pathlib import Path
 
 import matplotlib
 
@@ -83,3 +84,15 @@ def test_progress_panels_refuse_a_column_not_logged_and_bad_inputs(tmp_path):
     with pytest.raises(ValueError, match="got int"):
         read_progress(3)
     assert read_progress(run / "progress.csv").shape == (3, 3)
+
+
+def test_a_decorated_function_shows_its_own_file_and_lines():
+    from drlurban.agents.ddqn import DDQN
+    from drlurban.experiments.code_lines import marked_lines
+
+    table = marked_lines(DDQN.td_target, "a_star =")  # decorated with torch.no_grad()
+    where = table["where"].iat[0]
+    assert where.startswith("drlurban/agents/ddqn.py:")
+    line = int(where.rsplit(":", 1)[1])
+    source = Path(__file__).resolve().parents[1] / "drlurban" / "agents" / "ddqn.py"
+    assert "a_star =" in source.read_text().splitlines()[line - 1]

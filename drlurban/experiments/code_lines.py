@@ -40,6 +40,7 @@ def marked_lines(obj, *markers: str) -> pd.DataFrame:
     for marker in markers:
         if not isinstance(marker, str) or not marker.strip():
             raise ValueError(f"a marker must be non-blank text, got {marker!r}")
+    obj = inspect.unwrap(obj) if callable(obj) else obj  # a decorated function: its own source, not the decorator's
     try:
         lines, first = inspect.getsourcelines(obj)
         where = _where(inspect.getsourcefile(obj))
