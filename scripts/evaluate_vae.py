@@ -1,13 +1,19 @@
 """Judge trained VAEs on bird-views from drives their training never saw, side by side.
 
     python scripts/evaluate_vae.py --held-out runs/birdview-heldout-5k runs/vae-a/vae.pt runs/vae-b/vae.pt
-        [--max-images 5000] [--json out.json]
+        [--max-images 5000] [--json out.json] [--record]
 
 Each file is a VAE's weights (`vae.pt`) or a training run's `checkpoint.pt` (its model at
 the last finished epoch, to follow a run under way). For each: the held-out loss (float32, the mean latent, vehicle pixels weighted
 as in training), the pooled IoU per layer, the IoU of each history frame's boxes, and the
 per-vehicle recall of the newest frame by distance band and on the route ahead within 20 m
-(`drlurban.vae.metrics`), with issue 22's goals. One thread: it can run beside trainings.
+(`drlurban.vae.metrics`), with the goals of `drlurban.vae.metrics.GOALS`. One thread: it can
+run beside trainings.
+
+With --record, each report is also written into the `vae.json` beside its `vae.pt` as
+`held_out_drives` (with the held-out dataset's settings and this command), the key that
+`scripts/ship_vae.py --held-out` writes, so that every shipped VAE carries its figures on the
+same drives. A `vae.json` that has the key already is left alone unless --overwrite.
 """
 
 from __future__ import annotations
@@ -56,7 +62,16 @@ def main() -> None:
     parser.add_argument("--held-out", type=Path, required=True, help="a bird-view dataset folder")
     parser.add_argument("--max-images", type=int, default=None)
     parser.add_argument("--json", type=Path, default=None, help="also write the reports here")
+    parser.add_argument("--record", action="store_true", help="write each report into the vae.json beside its vae.pt")
+    parser.add_argument("--overwrite", action="store_true", help="with --record: replace a recorded report")
     args = parser.parse_args()
+    if args.record:
+        for weights in args.weights:
+            meta = weights.with_suffix(".json")
+            if weights.name == CHECKPOINT or not meta.is_file():
+                raise SystemExit(f"--record needs a vae.pt with its vae.json beside it; {weights} has none")
+            if "held_out_drives" in json.loads(meta.read_text()) and not args.overwrite:
+                raise SystemExit(f"{meta} already records held_out_drives; pass --overwrite to replace them")
     torch.set_num_threads(1)
     images = birdview_dataset.load(args.held_out, args.max_images)
     reports = {str(w): held_out_report(load(w), images) for w in args.weights}
@@ -69,6 +84,15 @@ def main() -> None:
         print(f"| {key} | " + " | ".join(table[n][key] for n in names) + " |")
     if args.json:
         args.json.write_text(json.dumps(reports, indent=2) + "\n")
+    if args.record:
+        dataset = json.loads((args.held_out / birdview_dataset.META).read_text())
+        command = "python scripts/evaluate_vae.py " + " ".join(sys.argv[1:])
+        for weights in args.weights:
+            meta_path = weights.with_suffix(".json")
+            meta = json.loads(meta_path.read_text())
+            meta["held_out_drives"] = {"dataset": dataset, "command": command, **reports[str(weights)]}
+            meta_path.write_text(json.dumps(meta, indent=2) + "\n")
+            print(f"recorded in {meta_path}")
 
 
 if __name__ == "__main__":
