@@ -29,7 +29,7 @@ import torch
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from drlurban.vae import dataset as birdview_dataset  # noqa: E402
-from drlurban.vae.metrics import GOALS  # noqa: E402
+from drlurban.vae.metrics import GOALS, report_table  # noqa: E402
 from drlurban.vae.model import VAE, load_weights  # noqa: E402
 from drlurban.vae.training import CHECKPOINT, held_out_report, read_checkpoint  # noqa: E402
 
@@ -43,17 +43,6 @@ def load(path: Path) -> VAE:
     vae.load_state_dict(state["model"])
     print(f"{path}: the model after epoch {state['epoch']}")
     return vae.eval()
-
-
-def rows(report: dict) -> dict[str, str]:
-    out = {"held-out loss (KL + NLL)": f"{report['loss']['loss']:.1f}"}
-    for name, value in report["iou"].items():
-        out[f"IoU {name}"] = f"{value:.3f}"
-    for layer, values in report["history_iou"].items():
-        out[f"history IoU {layer}, newest to oldest"] = " / ".join(f"{v:.2f}" for v in values)
-    for name, entry in report["vehicle_recall"].items():
-        out[f"recall {name}"] = f"{entry['recall']:.3f} ({entry['kept']}/{entry['vehicles']})"
-    return out
 
 
 def main() -> None:
@@ -75,13 +64,12 @@ def main() -> None:
     torch.set_num_threads(1)
     images = birdview_dataset.load(args.held_out, args.max_images)
     reports = {str(w): held_out_report(load(w), images) for w in args.weights}
-    table = {name: rows(report) for name, report in reports.items()}
-    names = list(table)
+    table = report_table(reports)
     print(f"{len(images)} held-out images from {args.held_out}; goals: {GOALS}")
-    print("| measure | " + " | ".join(names) + " |")
-    print("|---|" + "---|" * len(names))
-    for key in table[names[0]]:
-        print(f"| {key} | " + " | ".join(table[n][key] for n in names) + " |")
+    print("| measure | " + " | ".join(table.columns) + " |")
+    print("|---|" + "---|" * len(table.columns))
+    for measure, row in table.iterrows():
+        print(f"| {measure} | " + " | ".join(row) + " |")
     if args.json:
         args.json.write_text(json.dumps(reports, indent=2) + "\n")
     if args.record:

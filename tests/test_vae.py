@@ -314,6 +314,21 @@ def test_report_checks_each_goal():
     assert result["goals_met"]["iou ego"] is True
 
 
+def test_report_table_sets_reports_side_by_side_with_the_goals():
+    original = _scene()[None]
+    lost = original.copy()
+    lost[lost[..., 1] == 255] = 128  # every other vehicle gone
+    table = metrics.report_table({"kept": metrics.report(original, original), "lost": metrics.report(original, lost)})
+    assert list(table.columns) == ["kept", "lost", "goal"]
+    assert table.loc["IoU others"].tolist() == ["1.000", "0.000", "0.75"]
+    kept, lost_recall = table.loc["recall route_ahead", ["kept", "lost"]]
+    assert kept.startswith("1.000 (") and lost_recall.startswith("0.000 (0/")
+    assert table.loc["recall route_ahead", "goal"] == "0.95" and table.loc["recall all", "goal"] == ""
+    assert "held-out loss (KL + NLL)" not in table.index  # metrics.report has no loss; held_out_report does
+    with pytest.raises(ValueError, match="at least one report"):
+        metrics.report_table({})
+
+
 def test_held_out_report_matches_the_metrics_on_the_whole_set():
     torch.manual_seed(0)
     vae = VAE().eval()

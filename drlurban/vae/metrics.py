@@ -172,3 +172,32 @@ def report(originals: np.ndarray, reconstructions: np.ndarray) -> dict:
         "goals": GOALS,
         "goals_met": met,
     }
+
+
+def report_table(reports: dict[str, dict]):
+    """Reports of `report` (or `held_out_report`) side by side, one row a measure and one
+    column a name of `reports`, with a column `goal` (`GOALS`, where one is set): the held-out
+    loss, the pooled IoU per layer, the IoU of each history frame (newest to oldest, as text),
+    the vehicle recall per distance band and on the route ahead (as "recall (kept/vehicles)").
+    For a notebook and `scripts/evaluate_vae.py`; ValueError for an empty `reports`."""
+    import pandas as pd
+
+    if not reports:
+        raise ValueError("give at least one report (name -> the dict of metrics.report or held_out_report)")
+    columns = {}
+    for name, entry in reports.items():
+        rows = {}
+        if "loss" in entry:
+            rows["held-out loss (KL + NLL)"] = f"{entry['loss']['loss']:.1f}"
+        rows.update({f"IoU {layer}": f"{value:.3f}" for layer, value in entry["iou"].items()})
+        rows.update({f"history IoU {layer}, newest to oldest": " / ".join(f"{v:.2f}" for v in values)
+                     for layer, values in entry["history_iou"].items()})
+        rows.update({f"recall {band}": f"{v['recall']:.3f} ({v['kept']}/{v['vehicles']})"
+                     for band, v in entry["vehicle_recall"].items()})
+        columns[name] = rows
+    table = pd.DataFrame(columns)
+    goals = {f"IoU {layer}": f"{goal:g}" for layer, goal in GOALS["iou"].items()}
+    goals["recall route_ahead"] = f"{GOALS['route_ahead_recall']:g}"
+    table["goal"] = [goals.get(measure, "") for measure in table.index]
+    return table
+
