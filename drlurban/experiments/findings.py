@@ -171,18 +171,26 @@ def agent_sentences(findings: pd.DataFrame) -> list[str]:
                 "no selected agent to set beside it."]
     lines = []
     for label, group in findings.groupby("label", sort=False):
-        block = [f"{label}: the selected agent against the last one"]
-        for name in (CHECKPOINTS[-1], *CHECKPOINTS[:-1]):
-            r = group[group.checkpoint == name].iloc[0]
-            selected, last = _percents(r.selected, r.last)
-            block.append(f"  {name:<{WIDTH}} {selected} [{percent(r.selected_low)}, {percent(r.selected_high)}] against "
-                         f"{last} [{percent(r.last_low)}, {percent(r.last_high)}]: {_ahead(r.ahead)}, "
-                         f"{_overlap(r.overlap)}")
+        block = [f"{label}: the selected agent against the last one",
+                 *_checkpoint_lines(group, ("selected", "selected_low", "selected_high"), ("last", "last_low", "last_high"))]
         lines.append("\n".join(block))
     return lines
 
 
 WIDTH = max(len(name) for name in CHECKPOINTS)  # the checkpoints' column in the printed findings
+
+
+def _checkpoint_lines(group: pd.DataFrame, first: tuple[str, str, str], second: tuple[str, str, str]) -> list[str]:
+    """A line per checkpoint of `group` (one row each), the goal first: the share [interval] in
+    the columns `first` (share, low, high) against those in `second`, which is ahead, and
+    whether the intervals overlap."""
+    lines = []
+    for name in (CHECKPOINTS[-1], *CHECKPOINTS[:-1]):
+        r = group[group.checkpoint == name].iloc[0]
+        a, b = _percents(r[first[0]], r[second[0]])
+        lines.append(f"  {name:<{WIDTH}} {a} [{percent(r[first[1]])}, {percent(r[first[2]])}] against {b} "
+                     f"[{percent(r[second[1]])}, {percent(r[second[2]])}]: {_ahead(r.ahead)}, {_overlap(r.overlap)}")
+    return lines
 
 
 def _overlap(overlapping: bool) -> str:
@@ -300,13 +308,8 @@ def ablation_sentences(findings: pd.DataFrame) -> list[str]:
     for (comparison, stream, variant), group in findings.groupby(["comparison", "stream", "variant"], sort=False):
         first = group.iloc[0]
         reference = first.reference + (" (the paper's setting)" if first.reference_is_paper else "")
-        block = [f"{comparison}, {stream} stream: {variant} against {reference}"]
-        for name in (CHECKPOINTS[-1], *CHECKPOINTS[:-1]):
-            r = group[group.checkpoint == name].iloc[0]
-            ours, theirs = _percents(r.share, r.reference_share)
-            block.append(f"  {name:<{WIDTH}} {ours} [{percent(r.low)}, {percent(r.high)}] against {theirs} "
-                         f"[{percent(r.reference_low)}, {percent(r.reference_high)}]: {_ahead(r.ahead)}, "
-                         f"{_overlap(r.overlap)}")
+        block = [f"{comparison}, {stream} stream: {variant} against {reference}",
+                 *_checkpoint_lines(group, ("share", "low", "high"), ("reference_share", "reference_low", "reference_high"))]
         block.append(f"  {'collisions':<{WIDTH}} {first.collisions} of {first.episodes} episodes ({first.rear_end} "
                      f"rear-end) against {first.reference_collisions} of {first.reference_episodes} "
                      f"({first.reference_rear_end} rear-end)")
