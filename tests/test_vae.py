@@ -322,7 +322,7 @@ def test_report_table_sets_reports_side_by_side_with_the_goals():
     assert list(table.columns) == ["kept", "lost", "goal"]
     assert table.loc["IoU others"].tolist() == ["1.000", "0.000", "0.75"]
     kept, lost_recall = table.loc["recall route_ahead", ["kept", "lost"]]
-    assert kept.startswith("1.000 (") and lost_recall.startswith("0.000 (0/")
+    assert kept.startswith("1.0000 (") and lost_recall.startswith("0.0000 (0/")
     assert table.loc["recall route_ahead", "goal"] == "0.95" and table.loc["recall all", "goal"] == ""
     assert "held-out loss (KL + NLL)" not in table.index  # metrics.report has no loss; held_out_report does
     with pytest.raises(ValueError, match="at least one report"):

@@ -178,7 +178,8 @@ def report_table(reports: dict[str, dict]):
     """Reports of `report` (or `held_out_report`) side by side, one row a measure and one
     column a name of `reports`, with a column `goal` (`GOALS`, where one is set): the held-out
     loss, the pooled IoU per layer, the IoU of each history frame (newest to oldest, as text),
-    the vehicle recall per distance band and on the route ahead (as "recall (kept/vehicles)").
+    the vehicle recall per distance band and on the route ahead (as "recall (kept/vehicles)",
+    four digits, so that a recall just short of its goal does not read as meeting it).
     For a notebook and `scripts/evaluate_vae.py`; ValueError for an empty `reports`."""
     import pandas as pd
 
@@ -192,7 +193,7 @@ def report_table(reports: dict[str, dict]):
         rows.update({f"IoU {layer}": f"{value:.3f}" for layer, value in entry["iou"].items()})
         rows.update({f"history IoU {layer}, newest to oldest": " / ".join(f"{v:.2f}" for v in values)
                      for layer, values in entry["history_iou"].items()})
-        rows.update({f"recall {band}": f"{v['recall']:.3f} ({v['kept']}/{v['vehicles']})"
+        rows.update({f"recall {band}": f"{v['recall']:.4f} ({v['kept']}/{v['vehicles']})"  # 4 digits: 0.9499 is not 0.95
                      for band, v in entry["vehicle_recall"].items()})
         columns[name] = rows
     table = pd.DataFrame(columns)

@@ -1,0 +1,61 @@
+"""Write the table of the shipped VAEs on the held-out drives into data/vae/README.md.
+
+    python scripts/vae_table.py
+
+Reads each shipped VAE's `vae.json` (data/vae, data/vae-paper, data/vae-velocity,
+data/vae-velocity-paper; those present) and its `held_out_drives` report, which
+`scripts/ship_vae.py --held-out` or `scripts/evaluate_vae.py --record` wrote, and replaces the
+text between the README's two table markers with one column a VAE: its budget, every measure
+of `drlurban.vae.metrics.report_table` and the goals. The figures are the reports', unrounded
+beyond the table's digits, so the README says what the files say.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from drlurban.vae.metrics import report_table  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+VAES = ("vae", "vae-paper", "vae-velocity", "vae-velocity-paper")
+README = ROOT / "data" / "vae" / "README.md"
+START, END = "<!-- held-out table: written by scripts/vae_table.py -->", "<!-- end of the held-out table -->"
+
+
+def markdown() -> str:
+    meta = {f"data/{name}": json.loads((ROOT / "data" / name / "vae.json").read_text())
+            for name in VAES if (ROOT / "data" / name / "vae.json").is_file()}
+    missing = [name for name, m in meta.items() if "held_out_drives" not in m]
+    if missing:
+        raise SystemExit(f"{missing} record no held_out_drives; scripts/evaluate_vae.py --record writes them")
+    table = report_table({name: m["held_out_drives"] for name, m in meta.items()})
+    names = list(meta)
+    lines = ["| measure | " + " | ".join(names) + " | goal |", "|---" * (len(names) + 2) + "|",
+             "| budget | " + " | ".join(f"{m['epochs']} epochs, lr {m['lr']:g}, batch {m['batch_size']}"
+                                      for m in meta.values()) + " | |",
+             "| held-out drives | " + " | ".join(f"{m['held_out_drives']['images']} images, seed "
+                                               f"{m['held_out_drives']['dataset']['seed']}" for m in meta.values()) + " | |"]
+    lines += [f"| {measure} | " + " | ".join(row[n] for n in names) + f" | {row['goal']} |"
+              for measure, row in table.iterrows()]
+    met = {name: [g for g, ok in m["held_out_drives"]["goals_met"].items() if ok] for name, m in meta.items()}
+    lines.append("| goals met | " + " | ".join(", ".join(v) or "none" for v in met.values()) + " | |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    text = README.read_text()
+    if START not in text or END not in text:
+        raise SystemExit(f"{README} lacks the table markers {START!r} and {END!r}")
+    head, rest = text.split(START, 1)
+    _, tail = rest.split(END, 1)
+    README.write_text(head + START + "\n" + markdown() + "\n" + END + tail)
+    print(f"wrote the held-out table into {README}")
+
+
+if __name__ == "__main__":
+    main()
