@@ -64,7 +64,8 @@ def executed(request):
     previous = os.environ.get("CI")
     os.environ["CI"] = "true"  # the kernel inherits it: small budgets, as under nbmake
     try:
-        NotebookClient(notebook, timeout=600, kernel_name="python3",
+        # 180 s a cell, as nbmake's (pyproject.toml): a kernel that stops answering times out and is run again
+        NotebookClient(notebook, timeout=180, kernel_name="python3",
                        resources={"metadata": {"path": str(path.parent)}}).execute()
     finally:
         if previous is None:
