@@ -142,7 +142,7 @@ def failed_checks(name: str, question: str, answer: str | None = None, stop: str
 
 
 #: Plausible wrong answers, by (assignment, question), for every question of the two newest
-#: assignments and for 03_ddqn: the answer, and where it must be caught:
+#: assignments and of 03_ddqn and 05_sac: the answer, and where it must be caught:
 #: "visible" (a check the student sees fails) or "hidden" (every visible check passes it, and a
 #: hidden check fails). Each answer redefines the question's function in the notebook's namespace.
 WRONG = {
@@ -186,6 +186,26 @@ WRONG = {
         "uniform random actions": ("visible", "def explore(q, epsilon, rng, temperature=1.0):\n    return int(np.argmax(q)) if rng.random() >= epsilon else int(rng.integers(len(q)))"),
         "epsilon the greedy share": ("visible", "def explore(q, epsilon, rng, temperature=1.0):\n    return int(np.argmax(q)) if rng.random() < epsilon else int(rng.choice(len(q), p=q_weighted_probabilities(q, temperature)))"),
         "numpy's global generator": ("hidden", "def explore(q, epsilon, rng, temperature=1.0):\n    return int(np.argmax(q)) if np.random.random() >= epsilon else int(np.random.choice(len(q), p=q_weighted_probabilities(q, temperature)))"),
+    },
+    ("05_sac", "q_loss"): {
+        "one critic only": ("visible", "def q_loss(q1, q2, v_target, s, a, r, s2, d, gamma: float = 0.99):\n    with torch.no_grad():\n        q_hat = r + gamma * (1.0 - d) * v_target(s2)\n    return 0.5 * ((q1(s, a) - q_hat) ** 2).mean()"),
+        "no terminal mask": ("visible", "def q_loss(q1, q2, v_target, s, a, r, s2, d, gamma: float = 0.99):\n    with torch.no_grad():\n        q_hat = r + gamma * v_target(s2)\n    return 0.5 * ((q1(s, a) - q_hat) ** 2).mean() + 0.5 * ((q2(s, a) - q_hat) ** 2).mean()"),
+        "a target with gradient": ("visible", "def q_loss(q1, q2, v_target, s, a, r, s2, d, gamma: float = 0.99):\n    q_hat = r + gamma * (1.0 - d) * v_target(s2)\n    return 0.5 * ((q1(s, a) - q_hat) ** 2).mean() + 0.5 * ((q2(s, a) - q_hat) ** 2).mean()"),
+        "no 1/2": ("visible", "def q_loss(q1, q2, v_target, s, a, r, s2, d, gamma: float = 0.99):\n    with torch.no_grad():\n        q_hat = r + gamma * (1.0 - d) * v_target(s2)\n    return ((q1(s, a) - q_hat) ** 2).mean() + ((q2(s, a) - q_hat) ** 2).mean()"),
+        "the smaller critic regressed": ("visible", "def q_loss(q1, q2, v_target, s, a, r, s2, d, gamma: float = 0.99):\n    with torch.no_grad():\n        q_hat = r + gamma * (1.0 - d) * v_target(s2)\n    return ((torch.minimum(q1(s, a), q2(s, a)) - q_hat) ** 2).mean()"),
+    },
+    ("05_sac", "v_loss"): {
+        "the larger critic": ("visible", "def v_loss(v, q1, q2, s, a_new, log_pi, alpha: float = 0.2):\n    with torch.no_grad():\n        v_hat = torch.maximum(q1(s, a_new), q2(s, a_new)) - alpha * log_pi\n    return 0.5 * ((v(s) - v_hat) ** 2).mean()"),
+        "the entropy bonus with the wrong sign": ("visible", "def v_loss(v, q1, q2, s, a_new, log_pi, alpha: float = 0.2):\n    with torch.no_grad():\n        v_hat = torch.minimum(q1(s, a_new), q2(s, a_new)) + alpha * log_pi\n    return 0.5 * ((v(s) - v_hat) ** 2).mean()"),
+        "a target with gradient": ("visible", "def v_loss(v, q1, q2, s, a_new, log_pi, alpha: float = 0.2):\n    v_hat = torch.minimum(q1(s, a_new), q2(s, a_new)) - alpha * log_pi\n    return 0.5 * ((v(s) - v_hat) ** 2).mean()"),
+        "alpha fixed at 0.2": ("hidden", "def v_loss(v, q1, q2, s, a_new, log_pi, alpha: float = 0.2):\n    with torch.no_grad():\n        v_hat = torch.minimum(q1(s, a_new), q2(s, a_new)) - 0.2 * log_pi\n    return 0.5 * ((v(s) - v_hat) ** 2).mean()"),
+    },
+    ("05_sac", "policy_loss"): {
+        "the first critic only": ("visible", "def policy_loss(q1, q2, s, a_new, log_pi, alpha: float = 0.2):\n    return (alpha * log_pi - q1(s, a_new)).mean()"),
+        "the larger critic": ("visible", "def policy_loss(q1, q2, s, a_new, log_pi, alpha: float = 0.2):\n    return (alpha * log_pi - torch.maximum(q1(s, a_new), q2(s, a_new))).mean()"),
+        "log pi detached": ("visible", "def policy_loss(q1, q2, s, a_new, log_pi, alpha: float = 0.2):\n    return (alpha * log_pi.detach() - torch.minimum(q1(s, a_new), q2(s, a_new))).mean()"),
+        "summed, not averaged": ("visible", "def policy_loss(q1, q2, s, a_new, log_pi, alpha: float = 0.2):\n    return (alpha * log_pi - torch.minimum(q1(s, a_new), q2(s, a_new))).sum()"),
+        "alpha fixed at 0.2": ("hidden", "def policy_loss(q1, q2, s, a_new, log_pi, alpha: float = 0.2):\n    return (0.2 * log_pi - torch.minimum(q1(s, a_new), q2(s, a_new))).mean()"),
     },
     ("06_statistics", "share"): {
         "episodes pooled": ("visible", "def checkpoint_share(checkpoints, k):\n    return float(np.mean(np.concatenate([np.asarray(c) for c in checkpoints]) >= k))"),
