@@ -18,7 +18,9 @@ from drlurban.__main__ import main
 from drlurban.agents.run_folder import committed_step
 from drlurban.experiments.jobs import Job, RunFailed, SettingsChanged, candidates, published, run_job, select_agent
 from drlurban.experiments.local_runner import LocalRunner
-from drlurban.experiments.reproduce import make_runner, plan
+from drlurban.experiments import reproduce
+from drlurban.experiments.reproduce import EMPTY_SEEDS, PLAN_SEEDS, PLAN_VAE, TEST_EPISODES, StudyUnfinished, plan
+from drlurban.experiments.runners import make_runner
 from drlurban.experiments.run_log import log_path
 from drlurban.experiments.results_table import (curve_folders, failure_table, format_failures, format_table, load_runs,
                                                  success_table)
@@ -26,11 +28,11 @@ from drlurban.experiments.statistics import compare_with_published, two_level_in
 from drlurban.task.vocabulary import VALIDATION, episode_seed
 
 
-def fake_run(tmp_path, algo, seed, checkpoints, scenario="dense", steps=None):
-    folder = tmp_path / f"{algo}-{scenario}-s{seed}"
+def fake_run(tmp_path, algo, seed, checkpoints, scenario="dense", steps=None, variant=""):
+    folder = tmp_path / f"{algo}-{scenario}{'-' + variant if variant else ''}-s{seed}"
     folder.mkdir()
     pd.DataFrame({"checkpoint": checkpoints}).to_csv(folder / "episodes.csv", index=False)
-    job = {"algo": algo, "scenario": scenario, "seed": seed} | ({} if steps is None else {"steps": steps})
+    job = {"algo": algo, "scenario": scenario, "seed": seed, "variant": variant} | ({} if steps is None else {"steps": steps})
     (folder / "summary.json").write_text(json.dumps({"job": job}))
 
 
@@ -70,10 +72,27 @@ def test_success_table_never_pools_runs_of_different_budgets(tmp_path):
     assert ("| goal | 0% [0%, 28%] | below | 100% [72%, 100%] | above | 58% | 0% [0%, 28%] | not distinguishable "
             "| 0% |") in text
     assert "these runs saved no other agent, so none was selected" in text
-    assert "SAC: 1 seed(s) x 100k decisions" in text and "TD3: 1 seed(s) x 40k decisions" in text
+    assert "SAC: 1 seed(s) x 100k decisions, 10 test episodes a seed" in text
+    assert "TD3: 1 seed(s) x 40k decisions, 10 test episodes a seed" in text
     folders = curve_folders(load_runs(tmp_path))
     assert folders == {"SAC 40k": [tmp_path / "sac-dense-s1"], "SAC 100k": [tmp_path / "sac-dense-s0"],
                        "TD3": [tmp_path / "td3-dense-s0"]}
+
+
+def test_the_motion_row_is_labelled_as_ours_beside_the_paper_row_and_never_pooled_with_it(tmp_path):
+    fake_run(tmp_path, "sac", 0, [5] * 6 + [2] * 4)
+    fake_run(tmp_path, "sac", 0, [5] * 9 + [2] * 1, variant="motion")
+    fake_run(tmp_path, "sac", 1, [5] * 7 + [2] * 3, variant="motion")
+    table = success_table(load_runs(tmp_path))
+    goal = table[table.checkpoint == "goal"].set_index("label")
+    assert list(goal.index) == ["SAC", "SAC + motion (ours)"]
+    assert goal.loc["SAC", "share"] == pytest.approx(0.6) and goal.loc["SAC + motion (ours)", "share"] == pytest.approx(0.8)
+    assert goal.loc["SAC + motion (ours)", "paper"] == 0.58 and goal.loc["SAC + motion (ours)", "seeds"] == 2
+    text = format_table(table)
+    assert ("| checkpoint | SAC last [95% CI] | vs paper | SAC + motion (ours) last [95% CI] | vs paper | SAC paper |"
+            in text)
+    assert "SAC + motion (ours): 2 seed(s), 10 test episodes a seed" in text
+    assert list(curve_folders(load_runs(tmp_path))) == ["SAC", "SAC + motion (ours)"]
 
 
 def test_the_table_pools_seeds_at_two_levels_and_compares_each_share_with_the_paper(tmp_path):
@@ -161,11 +180,59 @@ def test_a_run_scored_on_another_stream_is_not_published_for_the_job(tmp_path):
         Job("sac", "dense", 0, 100, stream="training")
 
 
-def test_plan_covers_the_paper_experiments():
-    names = [job.name for job in plan(seeds=3)]
-    assert {"sac-dense-s2", "td3-dense-s0", "ddqn-dense-s1", "sac-empty-s0", "ddpg-empty-s0"} <= set(names)
-    assert all(job.steps == 200_000 for job in plan())
-    assert plan(quick=True)[0].steps < 10_000
+CHOSEN = {"ddqn_empty": "ddqn-empty-kappa02", "perception": "sac-vae_paper_motion"}
+
+
+def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
+    jobs = plan(choices=CHOSEN)
+    names = [job.name for job in jobs]
+    assert len(names) == len(set(names)) == 4 * PLAN_SEEDS + 3 * EMPTY_SEEDS + 1
+    assert {"sac-dense-s9", "td3-dense-s9", "ddqn-dense-s9", "sac-dense-motion-s9", "sac-empty-s2", "td3-empty-s2",
+            "ddqn-empty-s2", "ddpg-empty-s0"} <= set(names)
+    assert names[:8] == ["sac-dense-s0", "td3-dense-s0", "ddqn-dense-s0", "sac-dense-motion-s0", "sac-empty-s0",
+                         "td3-empty-s0", "ddqn-empty-s0", "ddpg-empty-s0"]  # every row's seed 0 first
+    assert [job.seed for job in jobs] == sorted(job.seed for job in jobs)
+    assert all(job.steps == 200_000 and job.episodes == TEST_EPISODES == 100 and job.stream == "test" for job in jobs)
+    assert PLAN_VAE == "data/vae-paper/vae.pt"
+    for job in jobs:
+        vae = job.env_config.get("observation_config", {}).get("vae")
+        assert vae == (None if job.algo == "ddpg" else PLAN_VAE), job.name
+        assert job.env_kwargs()["observation"] == ("front" if job.algo == "ddpg" else "latent")
+    ddqn = [job for job in jobs if job.algo == "ddqn"]
+    assert all(job.overrides == {"temperature": 0.2} for job in ddqn)  # the study's choice, dense and empty alike
+    motion = [job for job in jobs if job.variant == "motion"]
+    assert len(motion) == PLAN_SEEDS and all(job.env_config["observation_config"]["motion"] ==
+                                             ["speed", "steering", "latent_change"] for job in motion)
+    assert all(not job.overrides and set(job.env_config) == {"observation_config"}
+               for job in jobs if job.algo in ("sac", "td3") and not job.variant)
+    quick = plan(quick=True, choices={"ddqn_empty": None, "perception": None})  # a smoke test needs no study
+    assert len(quick) == 8 and all(job.steps < 10_000 for job in quick)
+
+
+def test_the_studies_choices_set_what_the_paper_leaves_open():
+    steer7 = plan(only="ddqn", choices={**CHOSEN, "ddqn_empty": "ddqn-empty-steer7"})
+    assert all(job.env_config["discrete_steering"] == [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3] and not job.overrides
+               and job.env_config["observation_config"] == {"vae": PLAN_VAE} for job in steer7)
+    velocity = plan(only="sac-motion", choices={**CHOSEN, "perception": "sac-vae_paper_velocity"})
+    assert [job.name for job in velocity] == [f"sac-dense-motion-s{s}" for s in range(PLAN_SEEDS)]
+    assert velocity[0].env_config["observation_config"] == {"vae": "data/vae-velocity-paper/vae.pt",
+                                                            "birdview": {"velocity_horizon": 1.0}}
+    assert plan(only="sac-motion", choices={**CHOSEN, "perception": "sac-vae_paper"}) == []  # the paper's state won
+    assert [job.name for job in plan(only="sac", seeds=2, choices={})] == ["sac-dense-s0", "sac-empty-s0",
+                                                                          "sac-dense-s1", "sac-empty-s1"]
+
+
+def test_a_row_whose_study_is_unfinished_is_refused_with_the_command_that_finishes_it(monkeypatch, capsys):
+    unfinished = {"ddqn_empty": None, "perception": "sac-vae_paper_motion"}
+    with pytest.raises(StudyUnfinished, match=r"row\(s\) \['ddqn'\] .*ablate --only ddqn_empty --workers 2.*"
+                                              r"--only sac,td3,sac-motion,ddpg"):
+        plan(choices=unfinished)
+    assert plan(only="sac,td3,ddpg", choices=unfinished)  # the rows that need no study go ahead
+    monkeypatch.setattr(reproduce, "study_choices", lambda results=None: unfinished)
+    with pytest.raises(SystemExit, match="ablate --only ddqn_empty"):
+        main(["reproduce", "--only", "ddqn-dense-s3"])
+    with pytest.raises(ValueError, match=r"--only \['sac-dense-s10'\] matches no row.*'sac-motion'"):
+        plan(only="sac-dense-s10", choices=CHOSEN)
 
 
 def test_run_job_publishes_complete_results_and_skips_finished_ones(tmp_path):

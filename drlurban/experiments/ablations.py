@@ -64,16 +64,17 @@ import numpy as np
 import pandas as pd
 
 from drlurban.experiments.jobs import Job, SettingsChanged
-from drlurban.experiments.reproduce import add_backend_arguments, make_runner
+from drlurban.experiments.runners import add_backend_arguments, make_runner
 from drlurban.sim.checks import positive_int
 from drlurban.task.vocabulary import CHECKPOINTS, COLLISION_KINDS, TERMINATIONS
+from drlurban.vae.model import PAPER_BUDGET_VELOCITY_WEIGHTS, PAPER_BUDGET_WEIGHTS
 
 DEFAULT_STEPS = 20_000
 DEFAULT_SEEDS = 3
 RESULTS = Path("data/ablations")
 VELOCITY_VAE = "data/vae-velocity/vae.pt"  # relative to the project's root (see drlurban.vae.model.resolve_weights)
-PAPER_BUDGET_VAE = "data/vae-paper/vae.pt"  # 100 epochs at lr 1e-4, the paper's budget
-PAPER_BUDGET_VELOCITY_VAE = "data/vae-velocity-paper/vae.pt"
+PAPER_BUDGET_VAE = PAPER_BUDGET_WEIGHTS  # 100 epochs at lr 1e-4, the paper's budget
+PAPER_BUDGET_VELOCITY_VAE = PAPER_BUDGET_VELOCITY_WEIGHTS
 PERCEPTION_STEPS = 200_000
 MOTION = ["speed", "steering", "latent_change"]
 

@@ -13,10 +13,10 @@ Which agent is published, and on which episodes it is scored (the streams of
 `drlurban.task.vocabulary`). A run saves its agent every `agent_every` decisions. After
 training, a job of the reproduction (`stream="test"`) scores the agents saved in the last half
 of its training (at or after half its budget, the last agent included) on the validation
-stream, `episodes` episodes each, and publishes the best (`select_agent`: the highest goal
+stream, `selection_episodes` episodes each, and publishes the best (`select_agent`: the highest goal
 share; ties go to the higher share at the checkpoint before it, from the desired exit back to
-the entrance, then to the later agent). That one agent is then scored on the test stream, and
-so is the last agent, beside it. A run that saved no agent in its last half publishes its last
+the entrance, then to the later agent). That one agent is then scored on `episodes` episodes of the
+test stream, and so is the last agent, beside it. A run that saved no agent in its last half publishes its last
 agent. A job of the ablations (`stream="validation"`) publishes its last agent scored on the
 validation stream: the ablations choose between settings, and choices are made there.
 
@@ -61,16 +61,20 @@ class Job:
     observation: str = ""
     eval_every: int = 5000
     eval_steps: int = 1000
-    episodes: int = EVALUATION_EPISODES
+    episodes: int = EVALUATION_EPISODES  # of the published agent (and the last one beside it)
     overrides: dict = field(default_factory=dict, hash=False, compare=False)  # the agent's config
     variant: str = ""  # names a changed setting (ablations); part of the job's name
     env_config: dict = field(default_factory=dict, hash=False, compare=False)  # the task's config
     stream: str = "test"  # the stream its published agent is scored on: "test" (after a selection) or "validation"
     agent_every: int = AGENT_EVERY
+    selection_episodes: int = EVALUATION_EPISODES  # validation episodes of each candidate of a selection
 
     def __post_init__(self):
         if self.stream not in ("test", "validation"):
             raise ValueError(f"unknown evaluation stream {self.stream!r}; accepted: ['test', 'validation']")
+        for name in ("episodes", "selection_episodes"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"{name} must be a whole number >= 1, got {getattr(self, name)!r}")
 
     @property
     def name(self) -> str:
@@ -218,9 +222,9 @@ def score_and_choose(job: Job, run_dir: Path, log: RunLog) -> tuple[dict[str, by
 
     env_kwargs = job.env_kwargs()
 
-    def score(agent: Path, stream: str, csv_path: Path | None = None) -> dict:
+    def score(agent: Path, stream: str, csv_path: Path | None = None, episodes: int = job.episodes) -> dict:
         seed, number = stream_base_seed(stream, job.seed)
-        outcome = evaluate(agent, ENV_ID, episodes=job.episodes, seed=seed, stream=number, env_kwargs=env_kwargs,
+        outcome = evaluate(agent, ENV_ID, episodes=episodes, seed=seed, stream=number, env_kwargs=env_kwargs,
                            csv_path=csv_path)
         return {k: v for k, v in outcome.items() if k != "per_episode"}
 
@@ -234,8 +238,8 @@ def score_and_choose(job: Job, run_dir: Path, log: RunLog) -> tuple[dict[str, by
             log.write(f"evaluating the last agent on {job.episodes} {job.stream} episodes")
             summary = score(last, job.stream, episodes) | summary
             return {"episodes.csv": episodes.read_bytes(), "model.pt": last.read_bytes()}, summary
-        log.write(f"scoring {len(pool)} saved agents on {job.episodes} validation episodes each")
-        step, scores = select_agent(pool, lambda agent: score(agent, "validation"))
+        log.write(f"scoring {len(pool)} saved agents on {job.selection_episodes} validation episodes each")
+        step, scores = select_agent(pool, lambda agent: score(agent, "validation", episodes=job.selection_episodes))
         chosen = dict(pool)[step]
         log.write(f"selected the agent at step {step}; evaluating it and the last agent on {job.episodes} test episodes")
         tested = score(chosen, "test", episodes)
@@ -248,7 +252,7 @@ def score_and_choose(job: Job, run_dir: Path, log: RunLog) -> tuple[dict[str, by
     summary = tested | summary
     validation_seed, validation_stream = stream_base_seed("validation", job.seed)
     summary["selection"] = {"rule": SELECTION_RULE, "stream": "validation", "evaluation_seed": validation_seed,
-                            "evaluation_stream": validation_stream, "episodes": job.episodes,
+                            "evaluation_stream": validation_stream, "episodes": job.selection_episodes,
                             "selected_step": step, "candidates": scores}
     summary["last"] = {"step": job.steps, **last_tested}
     return files, summary

@@ -1,79 +1,176 @@
 """The reproduction: `python -m drlurban reproduce` and `python -m drlurban table`.
 
-A sweep is a list of independent jobs (algorithm x scenario x seed), each a training run
-followed by a 50-episode evaluation on seeds that no training or tuning run used (env seeds
-derived from 10000 + the run's seed; training uses the run's seed). A runner executes
-the jobs, one torch thread each: by default in local processes (`LocalRunner`), or as Ray
-tasks on a cluster (`--backend ray`, drlurban.experiments.ray_backend); both publish the same files.
-A job's files are written into a staging folder and moved into place when complete, its
-summary last, so a half-written job is never read as finished, and finished jobs are
-skipped when the sweep is started again. An interrupted training resumes from its last
-checkpoint; a run that fails, or whose process dies, is reported with its log and tried
-once more. A published run or a checkpoint made with other settings than its job's (an
-agent's default changed since) is neither skipped nor trained on: the runner stops and names
-the folders and settings (`check_settings`), and moves or deletes nothing.
+The plan (`plan`, its rows in ROWS) retrains the paper's Table I on the paper-budget VAE:
+DDQN, TD3 and SAC on dense traffic with PLAN_SEEDS seeds each and on the empty roundabout,
+the DDPG front-view baseline there, and an extra row beyond the paper, SAC + motion, the
+state the perception study kept. What the paper leaves open is chosen on the validation
+stream by the ablation studies (`ablations.choose`), never on test episodes: DDQN's action
+set, temperature, reward scale and epsilon by the `ddqn_empty` study, the motion row's state
+by `perception`. A row whose study is unfinished is refused, naming the command that
+finishes it.
 
-Results of a job `<algo>-<scenario>-s<seed>` under the results folder:
-`progress.csv` (the learning curve), `episodes.csv` (one row per evaluation episode),
-`summary.json` (return, success at each checkpoint, termination causes, wall-clock, steps,
-the command), `model.pt` (the agent's weights) and `config.json` (the training settings).
+A sweep is a list of independent jobs (algorithm x scenario x seed), each a training run;
+its agents saved in the last half of training are scored on validation episodes, the best
+is published, and it and the last agent are scored on TEST_EPISODES test episodes (env
+seeds of a stream no training or tuning run used; `drlurban.task.vocabulary`). A runner
+executes the jobs, one torch thread each: by default in local processes (`LocalRunner`),
+or as Ray tasks on a cluster (`--backend ray`, drlurban.experiments.ray_backend); both
+publish the same files. A job's files are written into a staging folder and moved into
+place when complete, its summary last, so a half-written job is never read as finished,
+and finished jobs are skipped when the sweep is started again. An interrupted training
+resumes from its last checkpoint; a run that fails, or whose process dies, is reported with
+its log and tried once more. A published run or a checkpoint made with other settings than
+its job's (an agent's default changed since) is neither skipped nor trained on: the runner
+stops and names the folders and settings (`check_settings`), and moves or deletes nothing.
+
+Results of a job `<algo>-<scenario>[-<variant>]-s<seed>` under the results folder
+(PLAN_RESULTS until the retrained table replaces data/results): `progress.csv` (the learning
+curve), `episodes.csv` (one row per test episode), `summary.json` (return, success at each
+checkpoint, termination causes, wall-clock, steps, the command, the selection), `model.pt`
+(the agent's weights) and `config.json` (the training settings, the VAE's SHA-256).
 Runs in progress live under `runs/reproduce/`: the run folder `<name>/` (checkpoints) and
 its log `<name>.log` (each attempt, a line per evaluation, the error that stopped it).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from drlurban.experiments.jobs import EVALUATION_EPISODES, Job, SettingsChanged
+from drlurban.experiments import ablations
+from drlurban.experiments.jobs import Job, SettingsChanged
 from drlurban.sim.checks import positive_int
-from drlurban.experiments.local_runner import LocalRunner
+from drlurban.experiments.runners import add_backend_arguments, make_runner
+from drlurban.vae.model import PAPER_BUDGET_WEIGHTS
 
 
-def plan(quick: bool = False, seeds: int = 3) -> list[Job]:
-    """The paper's experiments: DDQN, TD3 and SAC on dense traffic (`seeds` seeds) and on the
-    empty roundabout (one seed), and the DDPG front-view baseline on the empty roundabout.
+#: The plan's VAE: the one trained at the paper's budget (100 epochs at lr 1e-4; data/vae/README.md)
+PLAN_VAE = PAPER_BUDGET_WEIGHTS
+#: Seeds an algorithm on dense traffic, and test episodes a seed: data/results/power.md's
+#: recommendation (10 x 100 tells 50 % from 60 % at the goal with 80 % power).
+PLAN_SEEDS = 10
+TEST_EPISODES = 100
+EMPTY_SEEDS = 3  # each algorithm on the empty roundabout (the paper shows curves, no table)
+PLAN_RESULTS = Path("data/retraining")  # until the retrained table replaces data/results
+FULL_STEPS = 200_000
+
+
+@dataclass(frozen=True)
+class Row:
+    """A row of the plan: an algorithm, on the plan's VAE; `study` names the ablation
+    comparison whose chosen variant supplies the settings the paper leaves open (None: the
+    paper's settings as they are)."""
+
+    key: str  # how --only names it
+    algo: str
+    variant: str = ""  # part of its jobs' names ("sac-dense-motion-s0")
+    study: str | None = None
+    scenarios: tuple[str, ...] = ("dense", "empty")
+
+
+ROWS = (
+    Row("sac", "sac"),
+    Row("td3", "td3"),
+    Row("ddqn", "ddqn", study="ddqn_empty"),  # the action set, kappa, reward scale, epsilon: the paper leaves them open
+    Row("sac-motion", "sac", variant="motion", study="perception", scenarios=("dense",)),  # ours + motion
+    Row("ddpg", "ddpg", scenarios=("empty",)),  # the paper's front-view baseline
+)
+
+
+class StudyUnfinished(ValueError):
+    """A row whose settings a study chooses was asked for before the study is finished."""
+
+
+def study_choices(results: Path | None = None) -> dict[str, str | None]:
+    """The variant each study of the plan keeps (`ablations.choose`, validation stream
+    only), or None while the study has unfinished runs."""
+    table = ablations.summary_table(results or ablations.RESULTS)
+    return {row.study: ablations.choose(table, row.study) for row in ROWS if row.study}
+
+
+def row_settings(row: Row, choice: str | None) -> tuple[dict, dict] | None:
+    """The task config and agent overrides of `row`'s jobs, given its study's choice: the
+    plan's VAE, plus the chosen variant's settings. None for the motion row when its study
+    kept the paper's state (the paper-faithful SAC row is then the row to read)."""
+    latent = {"observation_config": {"vae": PLAN_VAE}} if row.algo != "ddpg" else {}
+    if row.study is None:
+        return latent, {}
+    variant = ablations.VARIANTS[choice]
+    if row.variant == "motion" and variant.name == "vae_paper":
+        return None
+    env = dict(variant.env_config or {})
+    env["observation_config"] = {**latent["observation_config"], **env.get("observation_config", {})}
+    return env, dict(variant.agent_config or {})
+
+
+def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
+         choices: dict[str, str | None] | None = None) -> list[Job]:
+    """The retrained Table I: every row of ROWS on the plan's VAE, DDQN, TD3, SAC and SAC +
+    motion on dense traffic with `seeds` seeds (default PLAN_SEEDS; 1 with `quick`), DDQN,
+    TD3 and SAC on the empty roundabout with up to EMPTY_SEEDS, and the DDPG front-view
+    baseline there (one seed). Seed by seed (every
+    row's seed 0 first), so a table of fewer seeds can be read while the plan goes on.
+    `only`: comma-separated row keys ("sac", "sac-motion", ...), scenarios or job names.
+    `choices`: the studies' choices (default `study_choices()`); a chosen row whose study is
+    unfinished raises StudyUnfinished.
 
     Full budget: 200k decisions a run (the paper trained 140 to 200 "epochs" of unstated
-    size); quick: 2k decisions, for a smoke test of the whole pipeline in minutes.
+    size), TEST_EPISODES test episodes a seed; quick: 2k decisions and 5 episodes, for a
+    smoke test of the whole pipeline in minutes, where a study has made no choice yet with
+    the DDQN study's paper setting and the perception study's motion variant.
     """
-    steps, every, eval_steps, episodes = (2_000, 1_000, 200, 5) if quick else (200_000, 5_000, 1_000, EVALUATION_EPISODES)
-    jobs = [Job(a, "dense", s, steps, eval_every=every, eval_steps=eval_steps, episodes=episodes)
-            for a in ("sac", "td3", "ddqn") for s in range(seeds)]
-    jobs += [Job(a, "empty", 0, steps, eval_every=every, eval_steps=eval_steps, episodes=episodes) for a in ("sac", "td3", "ddqn")]
-    jobs.append(Job("ddpg", "empty", 0, steps, eval_every=every, eval_steps=eval_steps, episodes=episodes))
+    steps, every, eval_steps, episodes = (2_000, 1_000, 200, 5) if quick else (FULL_STEPS, 5_000, 1_000, TEST_EPISODES)
+    seeds = seeds or (1 if quick else PLAN_SEEDS)
+    wanted = {w.strip() for w in (only or "").split(",") if w.strip()}
+    names = []
+    for row in ROWS:
+        for scenario in row.scenarios:
+            count = 1 if row.algo == "ddpg" else (seeds if scenario == "dense" else min(seeds, EMPTY_SEEDS))
+            names += [(row, scenario, seed, Job(row.algo, scenario, seed, steps, variant=row.variant).name)
+                      for seed in range(count)]
+    if wanted:
+        known = {r.key for r in ROWS} | {"dense", "empty"} | {n for *_, n in names}
+        if wanted - known:
+            raise ValueError(f"--only {sorted(wanted - known)} matches no row, scenario or job; accepted: rows "
+                             f"{[r.key for r in ROWS]}, scenarios ['dense', 'empty'] or job names like 'sac-dense-s0'")
+        names = [n for n in names if n[3] in wanted or n[0].key in wanted or n[1] in wanted]
+    studies = {row.study for row, *_ in names if row.study}
+    if studies and choices is None:
+        choices = study_choices()
+    choices = dict(choices or {})
+    if quick:
+        choices = {s: choices.get(s) or ablations.COMPARISONS[s][1][-1 if s == "perception" else 0] for s in studies}
+    unfinished = sorted(s for s in studies if not choices.get(s))
+    if unfinished:
+        rows = sorted({row.key for row, *_ in names if row.study in unfinished})
+        others = [r.key for r in ROWS if r.study not in unfinished]
+        raise StudyUnfinished(
+            f"the settings of row(s) {rows} are chosen by the ablation stud{'ies' if len(unfinished) > 1 else 'y'} "
+            f"{unfinished}, not finished yet (data/ablations/summary.md): "
+            f"run `python -m drlurban ablate --only {','.join(unfinished)} --workers 2` first, or leave the row(s) out "
+            f"(--only {','.join(others)})")
+    jobs = []
+    for row, scenario, seed, _ in sorted(names, key=lambda n: (n[2], n[1] != "dense", ROWS.index(n[0]))):
+        settings = row_settings(row, choices.get(row.study) if row.study else None)
+        if settings is None:
+            continue
+        env, agent = settings
+        jobs.append(Job(row.algo, scenario, seed, steps, variant=row.variant, env_config=env, overrides=agent,
+                        eval_every=every, eval_steps=eval_steps, episodes=episodes))
     return jobs
-
-
-BACKENDS = ("local", "ray")
-
-
-def make_runner(backend: str = "local", workers: int = 2, address: str | None = None):
-    """The runner of the command lines: "local" (`workers` local processes) or "ray"
-    (Ray tasks on the cluster at `address`, or on a local Ray instance of `workers` CPUs)."""
-    if backend == "local":
-        if address:
-            raise SystemExit("--address is for --backend ray")
-        return LocalRunner(workers)
-    if backend == "ray":
-        from drlurban.experiments.ray_backend import RayRunner
-
-        try:
-            return RayRunner(workers, address)
-        except ImportError as error:
-            raise SystemExit(str(error)) from error
-    raise SystemExit(f"unknown backend {backend!r}; accepted: {list(BACKENDS)}")
 
 
 def add_parsers(commands) -> None:
     p = commands.add_parser("reproduce", help="train and evaluate the paper's agents, then print the table")
     p.add_argument("--quick", action="store_true", help="tiny budgets: the whole pipeline in minutes")
-    p.add_argument("--seeds", type=positive_int, default=3, help="seeds per algorithm on dense traffic (default 3)")
+    p.add_argument("--seeds", type=positive_int, default=None,
+                   help=f"seeds per row on dense traffic (default {PLAN_SEEDS}, data/results/power.md; 1 with --quick)")
     p.add_argument("--steps", type=positive_int, default=None, help="decisions per run instead of the plan's (200k; 2k with --quick)")
-    p.add_argument("--only", default=None, help="comma-separated job names or algorithms to run (default: all)")
+    p.add_argument("--only", default=None,
+                   help=f"comma-separated rows ({', '.join(r.key for r in ROWS)}), scenarios or job names (default: all)")
     add_backend_arguments(p)
-    p.add_argument("--results", type=Path, default=None, help="default data/results (runs/quick-results with --quick)")
+    p.add_argument("--results", type=Path, default=None,
+                   help=f"default {PLAN_RESULTS} (runs/quick-results with --quick)")
     p.add_argument("--work", type=Path, default=Path("runs/reproduce"), help="runs in progress (default runs/reproduce)")
     p.set_defaults(func=_reproduce)
 
@@ -85,29 +182,20 @@ def add_parsers(commands) -> None:
     p.set_defaults(func=_table)
 
 
-def add_backend_arguments(p) -> None:
-    """--backend, --workers and --address, shared by `reproduce` and `ablate`."""
-    p.add_argument("--backend", default="local", choices=BACKENDS,
-                   help="local: processes on this machine (default); ray: Ray tasks on a cluster (pip install -e .[ray])")
-    p.add_argument("--workers", type=positive_int, default=2,
-                   help="runs at a time on this machine (default 2): local processes, or the CPUs of the Ray instance "
-                        "started for the sweep when no --address is given")
-    p.add_argument("--address", default=None,
-                   help="with --backend ray: the cluster to use, e.g. HEAD:6379, or auto for the one `ray start` "
-                        "started on this machine (default: a new local Ray instance)")
-
-
 def _reproduce(args) -> int:
     runner = make_runner(args.backend, args.workers, args.address)
-    jobs = plan(quick=args.quick, seeds=args.seeds)
+    try:
+        jobs = plan(quick=args.quick, seeds=args.seeds, only=args.only)
+    except ValueError as error:  # StudyUnfinished, or an --only that matches nothing
+        raise SystemExit(str(error)) from error
     if args.steps is not None:
         jobs = [replace(job, steps=args.steps) for job in jobs]
-    if args.only:
-        wanted = {w.strip() for w in args.only.split(",")}
-        jobs = [j for j in jobs if j.name in wanted or j.algo in wanted]
-        if not jobs:
-            raise SystemExit(f"--only {args.only!r} matches no job; jobs: {[j.name for j in plan(args.quick, args.seeds)]}")
-    results = args.results or (Path("runs/quick-results") if args.quick else Path("data/results"))
+    asked = {w.strip() for w in (args.only or "sac-motion").split(",")}
+    if not any(job.variant == "motion" for job in jobs) and asked & {"sac-motion", "dense"}:
+        print("no SAC + motion row: the perception study kept the paper's state (data/ablations/summary.md)")
+    if not jobs:
+        raise SystemExit(f"--only {args.only!r} leaves no job to run")
+    results = args.results or (Path("runs/quick-results") if args.quick else PLAN_RESULTS)
     work = args.work / ("quick" if args.quick else "full")
     try:
         outcomes = runner.run(jobs, results, work)

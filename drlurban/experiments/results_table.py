@@ -61,19 +61,27 @@ def agent_episodes(group: list[dict]) -> dict[str, list[np.ndarray]]:
     return {"last": [run["checkpoints"] if run["last_checkpoints"] is None else run["last_checkpoints"] for run in group]}
 
 
+#: How a row of the plan that goes beyond the paper is labelled after its algorithm's name
+VARIANT_LABELS = {"motion": "+ motion (ours)"}
+
+
 def _groups(runs: list[dict], scenario: str) -> dict[str, list[dict]]:
-    """The runs of `scenario` by label: the algorithm's name, followed by the budget when
-    the algorithm was trained for more than one ("SAC 40k", "SAC 100k"), in order."""
-    by_budget: dict[tuple[str, int], list[dict]] = {}
+    """The runs of `scenario` by label: the algorithm's name, then its variant's label for a
+    row beyond the paper ("SAC + motion (ours)"), then the budget when the row was trained
+    for more than one ("SAC 40k", "SAC 100k"), in order (each algorithm's paper row first)."""
+    by_budget: dict[tuple[str, str, int], list[dict]] = {}
     for run in runs:
         job = run["summary"]["job"]
         if job["scenario"] == scenario:
-            by_budget.setdefault((job["algo"], job.get("steps") or 0), []).append(run)
-    budgets = {}
-    for algo, _ in by_budget:
-        budgets[algo] = budgets.get(algo, 0) + 1
-    return {algo.upper() if budgets[algo] == 1 or not steps else f"{algo.upper()} {_decisions(steps)}": group
-            for (algo, steps), group in sorted(by_budget.items())}
+            by_budget.setdefault((job["algo"], job.get("variant") or "", job.get("steps") or 0), []).append(run)
+    budgets: dict[tuple[str, str], int] = {}
+    for algo, variant, _ in by_budget:
+        budgets[algo, variant] = budgets.get((algo, variant), 0) + 1
+    groups = {}
+    for (algo, variant, steps), group in sorted(by_budget.items()):
+        label = _row_name(algo, variant)
+        groups[label if budgets[algo, variant] == 1 or not steps else f"{label} {_decisions(steps)}"] = group
+    return groups
 
 
 def curve_folders(runs: list[dict], scenario: str = "dense") -> dict[str, list[Path]]:
@@ -81,12 +89,23 @@ def curve_folders(runs: list[dict], scenario: str = "dense") -> dict[str, list[P
     return {label: [run["folder"] for run in group] for label, group in _groups(runs, scenario).items()}
 
 
+def _per_seed(row) -> str:
+    """A table row's test episodes a seed: "50", or "50 on average" where seeds differ."""
+    per_seed = row.episodes / row.seeds
+    return f"{per_seed:.0f}" if per_seed == int(per_seed) else f"{per_seed:.1f} on average"
+
+
+def _row_name(algo: str, variant: str) -> str:
+    """A row's name without its budget: "SAC", "SAC + motion (ours)"."""
+    return algo.upper() + (f" {VARIANT_LABELS.get(variant, '+ ' + variant)}" if variant else "")
+
+
 def _decisions(steps) -> str:
     return f"{steps // 1000}k" if steps % 1000 == 0 else f"{steps:,}"
 
 
 def success_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
-    """Rows: checkpoints; per algorithm, training budget and agent ("selected", "last"): mean
+    """Rows: checkpoints; per row of the plan (`row`: "SAC", "SAC + motion (ours)"), training budget and agent ("selected", "last"): mean
     share, interval bounds, seeds, episodes, decisions (the budget; None where a summary does
     not say). Runs of one algorithm trained for different budgets are never pooled: each
     budget gets its own `label` ("SAC 40k", "SAC 100k"); an algorithm with a single budget is
@@ -102,7 +121,8 @@ def success_table(runs: list[dict], scenario: str = "dense") -> pd.DataFrame:
             for k, name in enumerate(CHECKPOINTS, start=1):
                 share, lo, hi = checkpoint_share(seeds, k)
                 paper = PAPER_TABLE.get(algo, {}).get(name, np.nan) / 100.0 if scenario == "dense" else np.nan
-                row = {"algo": algo, "label": label, "agent": agent, "decisions": job.get("steps"), "checkpoint": name,
+                row = {"algo": algo, "row": _row_name(algo, job.get("variant") or ""), "label": label, "agent": agent,
+                       "decisions": job.get("steps"), "checkpoint": name,
                        "share": share, "low": lo, "high": hi, "seeds": len(seeds),
                        "episodes": int(sum(len(c) for c in seeds)), "paper": paper,
                        "vs_paper": None, "difference_low": np.nan, "difference_high": np.nan}
@@ -146,8 +166,8 @@ def format_table(table: pd.DataFrame) -> str:
     for label in dict.fromkeys(label for label, _ in keys):
         row = table[table.label == label].iloc[0]
         budget = "" if pd.isna(row.decisions) else f" x {_decisions(int(row.decisions))} decisions"
-        runs.append(f"{row.algo}: {int(row.seeds)} seed(s){budget}")
-    lines.append(f"\nRuns: {'; '.join(runs)}; 50 test episodes per seed unless stated. " + NOTES["intervals"])
+        runs.append(f"{row.row}: {int(row.seeds)} seed(s){budget}, {_per_seed(row)} test episodes a seed")
+    lines.append(f"\nRuns: {'; '.join(runs)}. " + NOTES["intervals"])
     if with_paper:
         lines.append("\n" + NOTES["versus"])
     lines.append("\n" + (NOTES["selected"] if "selected" in set(table["agent"]) else NOTES["last_only"]))

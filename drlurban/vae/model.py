@@ -41,6 +41,10 @@ CHANNELS = (32, 64, 128, 256)
 OBJECT_WEIGHT = 5.0
 #: The shipped weights (trained by `python -m drlurban train-vae`; see data/vae/README.md).
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "data" / "vae" / "vae.pt"
+#: The paper-budget VAEs (100 epochs at lr 1e-4; data/vae/README.md), relative to the
+#: project's root (`resolve_weights`): of the paper's bird-view, and of the speed-stretched one.
+PAPER_BUDGET_WEIGHTS = "data/vae-paper/vae.pt"
+PAPER_BUDGET_VELOCITY_WEIGHTS = "data/vae-velocity-paper/vae.pt"
 
 
 class ConvEncoder(nn.Module):
