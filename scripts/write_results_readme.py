@@ -23,6 +23,23 @@ from drlurban.experiments.results_table import (failure_table, format_failures, 
 
 ROOT = Path(__file__).resolve().parent.parent
 
+RETRAINING_HEAD = """# The retrained table (in progress)
+
+Written by `python scripts/write_results_readme.py --retraining` from the runs in this folder:
+the plan of `python -m drlurban reproduce` (the README's "Reproducing the paper";
+`drlurban/experiments/reproduce.py`), which replaces `data/results/` once every run is here.
+Made on 2 CPU cores (a torch thread a run) with the VAE of the paper's budget
+(`data/vae-paper/`; its SHA-256 in each run's `config.json`). What the paper leaves open came
+from the validation-stream studies of `data/ablations/` (`ablations.choose`): {choices}.
+A row's seeds so far are in the line under each table; the plan's are {seeds} seeds a row on
+dense traffic, {test_episodes} test episodes a seed, 200 000 decisions a run.
+
+Each folder holds the learning curve (`progress.csv`), one row per test episode of the
+selected agent (`episodes.csv`) and of the last one (`last_episodes.csv`), the selected agent
+(`model.pt`), its settings (`config.json`) and `summary.json` (success at each checkpoint,
+termination causes, collision kinds, the candidates' validation scores, the command).
+"""
+
 INTRO = """# Shipped results
 
 Written by `python scripts/write_results_readme.py` from the runs in this folder. Made on
@@ -43,7 +60,7 @@ Three disjoint streams of episodes (`drlurban/task/vocabulary.py`): training (a 
 episodes and its evaluations during training, on the job's seed), validation (stream 2 on the
 job's seed: every choice of settings, variants, ablation comparisons and which saved agent is
 published) and test (stream 1 on 10000 + the job's seed: this table only). The tables below
-are of the test episodes, 50 a run.
+are of the test episodes (how many a seed: the line under each table).
 
 Which earlier decisions read these test episodes. The streams were defined after the shipped
 runs, and before that the test episodes were the only held-out ones; so:
@@ -88,6 +105,15 @@ KINDS = """Collision kinds: rear_end = our car ran into a car ahead going its wa
 side = any other angle (from the relative position and heading at impact)."""
 
 
+def retraining_head() -> str:
+    """The retrained table's head: the plan's seeds and episodes, the studies' choices."""
+    from drlurban.experiments import reproduce
+
+    chosen = reproduce.study_choices()
+    choices = "; ".join(f"{study}: {choice or 'not chosen yet (unfinished)'}" for study, choice in chosen.items())
+    return RETRAINING_HEAD.format(choices=choices, seeds=reproduce.PLAN_SEEDS, test_episodes=reproduce.TEST_EPISODES)
+
+
 def run_rows(runs: list[dict]) -> pd.DataFrame:
     rows = []
     for run in runs:
@@ -105,12 +131,15 @@ def run_rows(runs: list[dict]) -> pd.DataFrame:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--results", type=Path, default=ROOT / "data" / "results")
+    parser.add_argument("--results", type=Path, default=None,
+                        help="default data/results (data/retraining with --retraining)")
+    parser.add_argument("--retraining", action="store_true", help="the retrained table in progress (its own head)")
     args = parser.parse_args(argv)
-    runs = load_runs(args.results)
+    results = args.results or ROOT / "data" / ("retraining" if args.retraining else "results")
+    runs = load_runs(results)
     if not runs:
-        raise SystemExit(f"no finished runs in {args.results}")
-    parts = [INTRO]
+        raise SystemExit(f"no finished runs in {results}")
+    parts = [retraining_head() + "\n" + INTRO[INTRO.index("## Episode streams"):] if args.retraining else INTRO]
     for scenario, title in (("dense", "Dense traffic"), ("empty", "The empty roundabout")):
         if success_table(runs, scenario).empty:
             continue
@@ -120,9 +149,9 @@ def main(argv=None) -> int:
     parts.append(KINDS + "\n")
     parts.append("## The runs\n\nTraining wall-clock: the whole run's, over all the commands that trained it, "
                  "with other runs sharing the 2 cores (`wall_time` in its progress.csv; the evaluations during "
-                 "training included, the final 50 episodes not).\n")
+                 "training included, the final scoring not).\n")
     parts.append(markdown_table(run_rows(runs)) + "\n")
-    path = args.results / "README.md"
+    path = results / "README.md"
     path.write_text("\n".join(parts))
     print(f"wrote {path}")
     return 0

@@ -230,9 +230,31 @@ def test_a_row_whose_study_is_unfinished_is_refused_with_the_command_that_finish
     assert plan(only="sac,td3,ddpg", choices=unfinished)  # the rows that need no study go ahead
     monkeypatch.setattr(reproduce, "study_choices", lambda results=None: unfinished)
     with pytest.raises(SystemExit, match="ablate --only ddqn_empty"):
-        main(["reproduce", "--only", "ddqn-dense-s3"])
+        main(["reproduce", "--only", "ddqn-dense-s3", "--no-studies"])
     with pytest.raises(ValueError, match=r"--only \['sac-dense-s10'\] matches no row.*'sac-motion'"):
         plan(only="sac-dense-s10", choices=CHOSEN)
+
+
+def test_the_one_command_runs_the_unfinished_study_first_then_the_rows_it_chooses(tmp_path, monkeypatch, capsys):
+    calls = []
+
+    class Recorder:
+        def run(self, jobs, results, work):
+            calls.append(([job.name for job in jobs], results, jobs))
+            return {}
+
+    studies = tmp_path / "ablations"
+    studies.mkdir()
+    answers = iter([{"ddqn_empty": None, "perception": None}, CHOSEN])
+    monkeypatch.setattr(reproduce, "make_runner", lambda *args: Recorder())
+    monkeypatch.setattr(reproduce, "study_choices", lambda results=None: next(answers))
+    monkeypatch.setattr(reproduce.ablations, "write_summary", lambda results: calls.append(("summary", results)))
+    main(["reproduce", "--only", "ddqn-dense-s3", "--results", str(tmp_path / "results"), "--ablations", str(studies)])
+    (study_names, study_results, _), summary, (names, results, jobs) = calls
+    assert study_names == [f"ddqn-empty-{v}-s{s}" for v in ("base", "steer7", "kappa02", "scale01", "eps30k")
+                           for s in range(3)] and study_results == studies and summary == ("summary", studies)
+    assert names == ["ddqn-dense-s3"] and results == tmp_path / "results" and jobs[0].overrides == {"temperature": 0.2}
+    assert "first the ablation study ['ddqn_empty']" in capsys.readouterr().out
 
 
 def test_run_job_publishes_complete_results_and_skips_finished_ones(tmp_path):

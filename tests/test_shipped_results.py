@@ -3,6 +3,7 @@ repeatable: evaluating a shipped agent on a listed evaluation seed drives the ep
 the table counts, through `evaluate` and through the demo."""
 
 import json
+import shutil
 from pathlib import Path
 
 import pandas as pd
@@ -13,7 +14,8 @@ from drlurban.task.vocabulary import TEST, episode_seed
 from drlurban.experiments.demo import run_episode
 from drlurban.task.route import CHECKPOINTS
 
-RESULTS = Path(__file__).resolve().parent.parent / "data" / "results"
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "data" / "results"
 RUNS = sorted(p.parent for p in RESULTS.glob("*/summary.json"))
 SNAPSHOTS = sorted(p.parent for p in (RESULTS.parent / "snapshots").glob("*/summary.json"))
 
@@ -71,3 +73,27 @@ def test_the_demo_drives_the_published_episode_of_its_seed():
     frames, info, total = run_episode("dense", int(first["seed"]), run)
     assert len(frames) - 1 == first["length"] and info["checkpoint"] == first["checkpoint"]
     assert total == pytest.approx(first["return"], rel=1e-9)
+
+
+def test_the_results_readmes_are_what_their_script_writes(tmp_path, monkeypatch):
+    """data/results/README.md is the script's output for the shipped runs, and the retrained
+    table's head names the plan's seeds, episodes and the studies' choices."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("write_results_readme", ROOT / "scripts" / "write_results_readme.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    shipped = ROOT / "data" / "results"
+    copy = tmp_path / "results"
+    shutil.copytree(shipped, copy, ignore=shutil.ignore_patterns("model.pt"))
+    script.main(["--results", str(copy)])
+    assert (copy / "README.md").read_text() == (shipped / "README.md").read_text()
+    from drlurban.experiments import reproduce
+
+    monkeypatch.setattr(reproduce, "study_choices", lambda results=None: {"ddqn_empty": "ddqn-empty-steer7",
+                                                                           "perception": None})
+    script.main(["--retraining", "--results", str(copy)])
+    head = (copy / "README.md").read_text().split("## Episode streams")[0]
+    assert head.startswith("# The retrained table (in progress)")
+    assert "ddqn_empty: ddqn-empty-steer7; perception: not chosen yet (unfinished)" in head
+    assert "10 seeds a row on\ndense traffic, 100 test episodes a seed" in head

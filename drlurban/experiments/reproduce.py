@@ -78,7 +78,12 @@ ROWS = (
 
 
 class StudyUnfinished(ValueError):
-    """A row whose settings a study chooses was asked for before the study is finished."""
+    """A row whose settings a study chooses was asked for before the study is finished;
+    `studies` names the unfinished studies."""
+
+    def __init__(self, message: str, studies: list[str]):
+        super().__init__(message)
+        self.studies = studies
 
 
 def study_choices(results: Path | None = None) -> dict[str, str | None]:
@@ -148,7 +153,7 @@ def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
             f"the settings of row(s) {rows} are chosen by the ablation stud{'ies' if len(unfinished) > 1 else 'y'} "
             f"{unfinished}, not finished yet (data/ablations/summary.md): "
             f"run `python -m drlurban ablate --only {','.join(unfinished)} --workers 2` first, or leave the row(s) out "
-            f"(--only {','.join(others)})")
+            f"(--only {','.join(others)})", unfinished)
     jobs = []
     for row, scenario, seed, _ in sorted(names, key=lambda n: (n[2], n[1] != "dense", ROWS.index(n[0]))):
         settings = row_settings(row, choices.get(row.study) if row.study else None)
@@ -172,6 +177,11 @@ def add_parsers(commands) -> None:
     p.add_argument("--results", type=Path, default=None,
                    help=f"default {PLAN_RESULTS} (runs/quick-results with --quick)")
     p.add_argument("--work", type=Path, default=Path("runs/reproduce"), help="runs in progress (default runs/reproduce)")
+    p.add_argument("--ablations", type=Path, default=ablations.RESULTS,
+                   help=f"where the studies that choose DDQN's settings and the motion row are (default {ablations.RESULTS}); "
+                        "their unfinished runs are run first")
+    p.add_argument("--no-studies", action="store_true",
+                   help="refuse the rows whose study is unfinished instead of running the study first")
     p.set_defaults(func=_reproduce)
 
     p = commands.add_parser("table", help="print the success-rate table from finished results")
@@ -185,14 +195,20 @@ def add_parsers(commands) -> None:
 def _reproduce(args) -> int:
     runner = make_runner(args.backend, args.workers, args.address)
     try:
-        jobs = plan(quick=args.quick, seeds=args.seeds, only=args.only)
-    except ValueError as error:  # StudyUnfinished, or an --only that matches nothing
+        try:
+            jobs = plan(quick=args.quick, seeds=args.seeds, only=args.only, choices=_choices(args))
+        except StudyUnfinished as unfinished:
+            if args.quick or args.no_studies:
+                raise
+            _run_studies(runner, unfinished.studies, args.ablations)
+            jobs = plan(quick=args.quick, seeds=args.seeds, only=args.only, choices=_choices(args))
+    except ValueError as error:  # a study that did not finish, or an --only that matches nothing
         raise SystemExit(str(error)) from error
     if args.steps is not None:
         jobs = [replace(job, steps=args.steps) for job in jobs]
     asked = {w.strip() for w in (args.only or "sac-motion").split(",")}
     if not any(job.variant == "motion" for job in jobs) and asked & {"sac-motion", "dense"}:
-        print("no SAC + motion row: the perception study kept the paper's state (data/ablations/summary.md)")
+        print(f"no SAC + motion row: the perception study kept the paper's state ({args.ablations}/summary.md)")
     if not jobs:
         raise SystemExit(f"--only {args.only!r} leaves no job to run")
     results = args.results or (Path("runs/quick-results") if args.quick else PLAN_RESULTS)
@@ -204,6 +220,22 @@ def _reproduce(args) -> int:
     failed = [name for name, outcome in outcomes.items() if isinstance(outcome, Exception)]
     _print_table(results, "dense")
     return 1 if failed else 0
+
+
+def _choices(args) -> dict[str, str | None]:
+    """The studies' choices from the --ablations folder (none where it does not exist)."""
+    return study_choices(args.ablations) if args.ablations.is_dir() else {}
+
+
+def _run_studies(runner, studies: list[str], results: Path) -> None:
+    """Runs the unfinished jobs of the `studies` the plan's rows need (into `results`, runs
+    in progress under runs/ablations) and rewrites their summary, before the plan's own jobs."""
+    jobs = ablations.plan(only=",".join(studies))
+    print(f"first the ablation stud{'ies' if len(studies) > 1 else 'y'} {studies}, whose choices set rows of the "
+          f"plan ({len(jobs)} runs, finished ones skipped; `python -m drlurban ablate --only {','.join(studies)}` "
+          "alone does the same)", flush=True)
+    runner.run(jobs, results, Path("runs/ablations"))
+    ablations.write_summary(results)
 
 
 def _table(args) -> int:
