@@ -88,6 +88,23 @@ def test_resume_without_buffer_still_runs(tmp_path):
     assert [int(r["step"]) for r in curve(run)] == [60, 120, 160]  # the end-of-run row at 100 is replaced
 
 
+def test_a_run_from_before_a_setting_existed_resumes_with_its_default(tmp_path):
+    """An agent setting added later (its default keeps the agent as it was) is absent from an
+    older run's config.json: the run resumes as if it recorded the default, and asking for
+    another value is still refused."""
+    whole = tiny_run("ddqn", tmp_path / "whole", 180)
+    part = tiny_run("ddqn", tmp_path / "part", 110, checkpoint_every=50)
+    settings = json.loads((part / "config.json").read_text())
+    del settings["config"]["reward_scale"]  # added to DDQN after such runs, default 1.0
+    (part / "config.json").write_text(json.dumps(settings))
+    tiny_run("ddqn", part, 180, checkpoint_every=50, resume=True)
+    assert curve(part) == curve(whole)
+    assert json.loads((part / "config.json").read_text())["config"]["reward_scale"] == 1.0
+    with pytest.raises(ValueError, match=r"config.reward_scale: 1.0 in the run, 0.5 now"):
+        train("ddqn", ENVS["ddqn"], steps=200, seed=7, run_dir=part, config={**TINY["ddqn"], "reward_scale": 0.5},
+              eval_every=60, eval_steps=16, progress=False, checkpoint_every=50, resume=True)
+
+
 def test_run_directory_is_not_overwritten(tmp_path):
     run = tiny_run("sac", tmp_path / "r", 60)
     first = (run / "progress.csv").read_text()

@@ -16,7 +16,8 @@ from sweeps import KillAtFirstCheckpoint, assert_same_results, tiny_job
 
 from drlurban.__main__ import main
 from drlurban.agents.run_folder import committed_step
-from drlurban.experiments.jobs import Job, RunFailed, SettingsChanged, candidates, published, run_job, select_agent
+from drlurban.experiments.jobs import (Job, RunFailed, SettingsChanged, candidates, published, run_job, select_agent,
+                                      settings_changes)
 from drlurban.experiments.local_runner import LocalRunner
 from drlurban.experiments import reproduce
 from drlurban.experiments.reproduce import EMPTY_SEEDS, PLAN_SEEDS, PLAN_VAE, TEST_EPISODES, StudyUnfinished, plan
@@ -325,6 +326,23 @@ def test_runs_made_with_other_settings_are_neither_skipped_nor_trained_on(tmp_pa
     other_task = replace(job, env_config={"frame_skip": 2})
     with pytest.raises(SettingsChanged, match=r"env_kwargs.config: '\(unset\)' in the run, \{'frame_skip': 2\} now"):
         run_job(other_task, results, work)
+
+
+def test_a_setting_added_after_a_run_reads_as_its_default_and_is_a_change_only_where_the_job_sets_another(tmp_path):
+    """A run's config.json records the agent's settings of its day; one added since (with a
+    default that keeps the agent as it was) is no change, unless the job asks for another value."""
+    job = Job("ddqn", "dense", 0, 100)
+    folder = tmp_path / job.name
+    folder.mkdir()
+    settings = job.settings()
+    del settings["config"]["reward_scale"]  # a run from before the setting existed
+    (folder / "config.json").write_text(json.dumps(settings))
+    assert settings_changes(job, folder) == []
+    assert settings_changes(replace(job, overrides={"reward_scale": 0.1}), folder) == [
+        "config.reward_scale: '(unset)' in the run, 0.1 now"]
+    settings["config"]["gamma"] = 0.99  # a recorded value that differs is a change
+    (folder / "config.json").write_text(json.dumps(settings))
+    assert settings_changes(job, folder) == ["config.gamma: 0.99 in the run, 0.95 now"]
 
 
 def test_a_killed_local_run_is_reported_and_resumed_and_a_failing_one_tried_once_more(tmp_path, capfd):

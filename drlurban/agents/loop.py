@@ -234,9 +234,13 @@ def _differences(have, want, where: str) -> list[str]:
     return [] if have == want else [f"{where}: {have!r} in the run, {want!r} now"]
 
 
-def _check_resume(recorded: dict, wanted: dict, run_dir: Path) -> None:
-    """Refuses a resume whose settings differ from the run's (naming each), except `steps`."""
+def _check_resume(recorded: dict, wanted: dict, run_dir: Path, defaults: dict | None = None) -> None:
+    """Refuses a resume whose settings differ from the run's (naming each), except `steps`.
+    An agent setting the run does not record reads as its default (`defaults`): settings are
+    only added with a default that keeps the agent as it was before them."""
     plain_wanted = plain.json_round_trip(wanted)
+    if defaults is not None and isinstance(recorded.get("config"), dict):
+        recorded = {**recorded, "config": {**plain.json_round_trip(defaults), **recorded["config"]}}
     differ = [d for k in FIXED_ON_RESUME if k in recorded for d in _differences(recorded[k], plain_wanted.get(k), k)]
     if differ:
         raise ValueError(f"cannot resume {run_dir} with other settings than it was started with: " + "; ".join(differ))
@@ -286,7 +290,7 @@ def train(
             if config is None or isinstance(config, dict):  # the run's own agent settings, and the changes asked for
                 cfg = make_config(algo, {**recorded["config"], **(config or {})})
                 settings["config"] = dataclasses.asdict(cfg)
-            _check_resume(recorded, settings, folder.path)
+            _check_resume(recorded, settings, folder.path, dataclasses.asdict(make_config(algo)))
             if "encoder_sha256" in recorded:  # kept until the encoder is checked, after the env is made
                 settings["encoder_sha256"] = recorded["encoder_sha256"]
         folder.write_settings(settings)

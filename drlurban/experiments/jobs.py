@@ -109,16 +109,25 @@ class SettingsChanged(ValueError):
 def settings_changes(job: Job, run_folder: Path) -> list[str]:
     """How the settings recorded in `run_folder/config.json` differ from the job's, one line
     a setting ("config.gamma: 0.99 in the run, 0.95 now"); empty where they agree or where
-    the folder holds no config.json."""
+    the folder holds no config.json.
+
+    An agent setting the run does not record was added to the agent after the run, and a
+    setting is only ever added with a default that keeps the agent as it was (DDQN's
+    `reward_scale` 1.0, `n_step` 1): so an unrecorded setting reads as its default, and is a
+    change only where the job asks for another value."""
+    from drlurban.agents import make_config
+
     path = Path(run_folder) / "config.json"
     if not path.is_file():
         return []
     recorded, wanted = json.loads(path.read_text()), job.settings()
+    defaults = {"config": json.loads(json.dumps(asdict(make_config(job.algo, None)))), "env_kwargs": {}}
     changes = []
     for part in ("config", "env_kwargs"):
         have, want = recorded.get(part, {}), wanted[part]
         for key in sorted(set(have) | set(want)):
-            if have.get(key, "(unset)") != want.get(key, "(unset)"):
+            then = have.get(key, defaults[part].get(key, "(unset)"))
+            if then != want.get(key, "(unset)"):
                 changes.append(f"{part}.{key}: {have.get(key, '(unset)')!r} in the run, {want.get(key, '(unset)')!r} now")
     return changes
 
