@@ -12,6 +12,15 @@ keeps, per logged loss and for the actions, the SHA-256 of the float32 values of
 random numbers in the same order and do the same floating-point arithmetic: a rewrite of an
 agent that claims to change no behaviour is checked against the trace of the code before it
 (`tests/test_agents_units.py::test_updates_repeat_the_recorded_trace`).
+
+The same code gives the same trace on one kind of CPU only: float32 sums are rounded in an
+order that depends on the CPU (its vector width, its BLAS kernels), so the last bits of a
+loss differ between, say, the Intel Xeon that made `OUT` and the shipped results and an AMD
+EPYC, and 300 updates later the weights do too. `--add-cpu` records this CPU's trace beside
+the reference, under its description (`cpu_description`), in `OTHER_CPUS`; run it with the
+code before a change, so that the change can be checked bit for bit on this CPU too.
+
+    python scripts/agent_update_trace.py --add-cpu  # this CPU's trace, into OTHER_CPUS
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ import torch
 from drlurban.agents.algorithms import ALGOS, make_config
 
 OUT = Path(__file__).resolve().parents[1] / "tests" / "data" / "agent_update_trace.json"
+OTHER_CPUS = OUT.with_name("agent_update_trace_other_cpus.json")  # description -> the traces on such a CPU
 UPDATES = 300
 LATENT = gym.spaces.Box(-np.inf, np.inf, (16,), np.float32)
 IMAGE = gym.spaces.Box(0, 255, (16, 16, 3), np.uint8)
@@ -88,14 +98,50 @@ def trace(name: str, updates: int = UPDATES) -> dict:
     }
 
 
+def cpu_description() -> str:
+    """What decides the rounding of this CPU's float32 sums, as a key of OTHER_CPUS: its
+    vendor and model name (from /proc/cpuinfo, where there is one) and the widest vector
+    instructions torch uses on it ("AMD EPYC, GenuineIntel ..., torch AVX512")."""
+    import platform
+
+    fields = {}
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        for line in cpuinfo.read_text().splitlines():
+            key, _, value = line.partition(":")
+            fields.setdefault(key.strip(), value.strip())
+    name = ", ".join(v for v in (fields.get("vendor_id"), fields.get("model name")) if v) or platform.processor() or "unknown CPU"
+    return f"{name}, torch {torch.backends.cpu.get_cpu_capability()}"
+
+
+def recorded_traces() -> tuple[dict, dict | None]:
+    """The reference traces (`OUT`) and this CPU's own (from OTHER_CPUS; None if none)."""
+    others = json.loads(OTHER_CPUS.read_text()) if OTHER_CPUS.is_file() else {}
+    return json.loads(OUT.read_text()), others.get(cpu_description())
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", type=Path, default=OUT, help=f"the JSON file to write (default {OUT})")
+    p.add_argument("--out", type=Path, default=None, help=f"the JSON file to write (default {OUT})")
+    p.add_argument("--add-cpu", action="store_true",
+                   help=f"record this CPU's traces under its description in {OTHER_CPUS.name}, beside the reference")
     args = p.parse_args(argv)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     traces = {name: trace(name) for name in AGENTS}
-    args.out.write_text(json.dumps(traces, indent=1) + "\n")
-    print(f"wrote {args.out}: {', '.join(traces)}")
+    if args.add_cpu:
+        reference = json.loads(OUT.read_text())
+        if all(traces[name] == reference.get(name) for name in AGENTS):
+            print(f"this CPU ({cpu_description()}) gives the reference traces of {OUT.name}: nothing to add")
+            return
+        out = args.out or OTHER_CPUS
+        others = json.loads(out.read_text()) if out.is_file() else {}
+        others[cpu_description()] = traces
+        out.write_text(json.dumps(others, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {out}: {cpu_description()}: {', '.join(traces)}")
+        return
+    out = args.out or OUT
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(traces, indent=1) + "\n")
+    print(f"wrote {out}: {', '.join(traces)}")
 
 
 if __name__ == "__main__":

@@ -24,10 +24,11 @@ TINY = {
     "td3": {"policy_hidden": (16, 16), "q_hidden": (16, 16), "batch_size": 16, "learning_starts": 40, "delta": (0.5,)},
     "sac": {"hidden_sizes": (32, 16), "batch_size": 16, "learning_starts": 40},
     "sac2019": {"variant": "2019", "hidden_sizes": (32, 16), "batch_size": 16, "learning_starts": 40},
+    "sac_learned_alpha": {"hidden_sizes": (32, 16), "batch_size": 16, "learning_starts": 40, "learn_alpha": True},
     "ddpg": {"conv_channels": (4, 4, 4), "hidden_sizes": (16, 16), "batch_size": 8},
 }
 ENVS = {"ddqn": lambda: Reach1D(discrete=True), "td3": Reach1D, "sac": Reach1D, "ddpg": BrightnessImage}
-ALGO = {name: name for name in ENVS} | {"sac2019": "sac", "ddqn_3step": "ddqn"}  # the algorithm of each TINY setting
+ALGO = {name: name for name in ENVS} | {"sac2019": "sac", "ddqn_3step": "ddqn", "sac_learned_alpha": "sac"}  # the algorithm of each TINY setting
 NOT_REPEATABLE = {"wall_time", "sps"}
 
 

@@ -4,6 +4,7 @@ target, the Q-weighted exploration, the SAC losses, save/load, the buffer, the C
 import argparse
 import math
 import re
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -272,6 +273,30 @@ def test_sac_2019_losses_by_hand():
     assert set(losses) == set(agent.loss_names)
 
 
+def test_sac_2018_with_a_learned_temperature_by_hand_and_saved_with_the_agent(tmp_path):
+    """learn_alpha (beyond the paper): the 2018 losses with alpha = exp(log alpha), plus
+    J_alpha = mean -log(alpha) (log pi + H_target); alpha falls while the policy's entropy
+    is above H_target, and a saved agent keeps its learned alpha."""
+    agent = SAC(LATENT, ACTION, SACConfig(alpha=0.3, learn_alpha=True), seed=2)
+    losses, (s, a, r, s2, d), g = sac_losses_on_a_batch(agent, agent.v_target)
+    with torch.no_grad():
+        a_new, log_pi = agent.policy.sample(s, g)
+        q_new = min_member(agent.q, torch.cat([s, a_new], 1))
+        j_v = 0.5 * ((agent.v(s).squeeze(-1) - (q_new - 0.3 * log_pi)) ** 2).mean()
+        j_alpha = -(math.log(0.3) * (log_pi - 2.0)).mean()  # H_target = -dim(A) = -2
+    torch.testing.assert_close(losses["loss_v"].detach(), j_v)
+    torch.testing.assert_close(losses["loss_pi"].detach(), (0.3 * log_pi - q_new).mean())
+    torch.testing.assert_close(losses["loss_alpha"].detach(), j_alpha)
+    assert float(losses["alpha"]) == pytest.approx(0.3) and set(losses) == set(agent.loss_names)
+    assert SAC(LATENT, ACTION).loss_names == ("loss_q", "loss_v", "loss_pi", "entropy")  # the paper's: no alpha term
+    for _ in range(20):  # an untrained policy's entropy (about 1 a dimension) is above H_target = -2
+        logged = agent.update(random_batch(16))
+    assert float(logged["alpha"]) < 0.3 and float(agent.log_alpha.exp()) < float(logged["alpha"]) + 1e-6
+    agent.save(tmp_path / "model.pt")
+    again = load(tmp_path / "model.pt")
+    assert again.config.learn_alpha and float(again.log_alpha) == float(agent.log_alpha)
+
+
 @pytest.mark.parametrize("Agent", [SAC, SAC2019], ids=["2018", "2019"])
 def test_sac_each_loss_reaches_only_its_network(Agent):
     agent = ALGOS["sac"](LATENT, ACTION, SACConfig(variant="2018" if Agent is SAC else "2019"), seed=4)
@@ -333,22 +358,39 @@ def _trace_script():
 TRACE = _trace_script()
 
 
+def _same_trace(now: dict, recorded: dict) -> bool:
+    """The same actions, logged losses and final weights; the record may log more losses
+    than the agent now does (SAC once padded its log with zeros)."""
+    return (now["actions"] == recorded["actions"] and set(now["losses"]) <= set(recorded["losses"])
+            and all(values == recorded["losses"][loss] for loss, values in now["losses"].items())
+            and now["nets"] == recorded["nets"])
+
+
 @pytest.mark.parametrize("name", list(TRACE.AGENTS))
 def test_updates_repeat_the_recorded_trace(name):
     """The same actions, losses and final weights, bit for bit, as the trace that
-    scripts/agent_update_trace.py recorded (tests/data/agent_update_trace.json): the same
-    random draws in the same order and the same floating-point arithmetic. The record may log
-    more losses than the agent now does (SAC once padded its log with zeros); every loss the
-    agent logs must be in it."""
-    import json
-
-    recorded = json.loads(TRACE.OUT.read_text())[name]
-    now = TRACE.trace(name, recorded["updates"])
-    assert now["actions"] == recorded["actions"]
-    assert set(now["losses"]) <= set(recorded["losses"])
+    scripts/agent_update_trace.py recorded: the same random draws in the same order and the
+    same floating-point arithmetic. Bit for bit holds on one kind of CPU only (the script's
+    docstring): on the reference CPU (tests/data/agent_update_trace.json) or on a CPU whose own
+    trace is recorded (agent_update_trace_other_cpus.json), the trace must be that one. On
+    any other CPU the trace must repeat itself and lie within float32 rounding of the
+    reference (every loss's first and last value within 1e-4), and a warning says how to
+    record this CPU's trace."""
+    reference, own = TRACE.recorded_traces()
+    now = TRACE.trace(name, reference[name]["updates"])
+    if own is not None:
+        assert _same_trace(now, own[name]), f"not the trace recorded on this CPU ({TRACE.cpu_description()})"
+        return
+    if _same_trace(now, reference[name]):
+        return
+    assert now == TRACE.trace(name, reference[name]["updates"])  # repeatable on this CPU
+    assert set(now["losses"]) <= set(reference[name]["losses"])
     for loss, values in now["losses"].items():
-        assert values == recorded["losses"][loss], loss
-    assert now["nets"] == recorded["nets"]  # the same state_dict keys, the same tensors
+        for end in ("first", "last"):
+            assert values[end] == pytest.approx(reference[name]["losses"][loss][end], rel=1e-4, abs=1e-6), (loss, end)
+    warnings.warn(f"{TRACE.cpu_description()} rounds float32 sums otherwise than the CPU of the recorded trace: "
+                  f"{name}'s trace repeats itself and is within 1e-4 of it, not bit for bit; record this CPU's "
+                  "trace with the code before a change: python scripts/agent_update_trace.py --add-cpu")
 
 
 # -- saving and loading -------------------------------------------------------------------------

@@ -181,13 +181,14 @@ def test_a_run_scored_on_another_stream_is_not_published_for_the_job(tmp_path):
         Job("sac", "dense", 0, 100, stream="training")
 
 
-CHOSEN = {"ddqn_empty": "ddqn-empty-kappa02", "perception": "sac-vae_paper_motion"}
+CHOSEN = {"ddqn_empty": "ddqn-empty-kappa02", "perception": "sac-vae_paper_motion", "sac_entropy": "sac-vae_paper"}
 
 
 def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
     jobs = plan(choices=CHOSEN)
     names = [job.name for job in jobs]
     assert len(names) == len(set(names)) == 4 * PLAN_SEEDS + 3 * EMPTY_SEEDS + 1
+    assert all(job.overrides == {} for job in jobs if job.algo == "sac")  # sac_entropy kept the fixed alpha
     assert {"sac-dense-s9", "td3-dense-s9", "ddqn-dense-s9", "sac-dense-motion-s9", "sac-empty-s2", "td3-empty-s2",
             "ddqn-empty-s2", "ddpg-empty-s0"} <= set(names)
     assert names[:8] == ["sac-dense-s0", "td3-dense-s0", "ddqn-dense-s0", "sac-dense-motion-s0", "sac-empty-s0",
@@ -206,7 +207,11 @@ def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
                                              ["speed", "steering", "latent_change"] for job in motion)
     assert all(not job.overrides and set(job.env_config) == {"observation_config"}
                for job in jobs if job.algo in ("sac", "td3") and not job.variant)
-    quick = plan(quick=True, choices={"ddqn_empty": None, "perception": None})  # a smoke test needs no study
+    learned = plan(only="sac,sac-motion", seeds=2, choices={**CHOSEN, "sac_entropy": "sac-vae_paper_alpha"})
+    assert [(job.name, job.overrides) for job in learned] == [
+        ("sac-dense-s0", {"learn_alpha": True}), ("sac-dense-motion-s0", {}), ("sac-empty-s0", {"learn_alpha": True}),
+        ("sac-dense-s1", {"learn_alpha": True}), ("sac-dense-motion-s1", {}), ("sac-empty-s1", {"learn_alpha": True})]
+    quick = plan(quick=True, choices={})  # a smoke test needs no study
     assert len(quick) == 8 and all(job.steps < 10_000 for job in quick)
 
 
@@ -219,16 +224,18 @@ def test_the_studies_choices_set_what_the_paper_leaves_open():
     assert velocity[0].env_config["observation_config"] == {"vae": "data/vae-velocity-paper/vae.pt",
                                                             "birdview": {"velocity_horizon": 1.0}}
     assert plan(only="sac-motion", choices={**CHOSEN, "perception": "sac-vae_paper"}) == []  # the paper's state won
-    assert [job.name for job in plan(only="sac", seeds=2, choices={})] == ["sac-dense-s0", "sac-empty-s0",
-                                                                          "sac-dense-s1", "sac-empty-s1"]
+    assert [job.name for job in plan(only="td3", seeds=2, choices={})] == ["td3-dense-s0", "td3-empty-s0",
+                                                                          "td3-dense-s1", "td3-empty-s1"]
 
 
 def test_a_row_whose_study_is_unfinished_is_refused_with_the_command_that_finishes_it(monkeypatch, capsys):
-    unfinished = {"ddqn_empty": None, "perception": "sac-vae_paper_motion"}
+    unfinished = {"ddqn_empty": None, "perception": "sac-vae_paper_motion", "sac_entropy": "sac-vae_paper"}
     with pytest.raises(StudyUnfinished, match=r"row\(s\) \['ddqn'\] .*ablate --only ddqn_empty --workers 2.*"
                                               r"--only sac,td3,sac-motion,ddpg"):
         plan(choices=unfinished)
-    assert plan(only="sac,td3,ddpg", choices=unfinished)  # the rows that need no study go ahead
+    assert plan(only="sac,td3,ddpg", choices=unfinished)  # the rows whose studies are finished go ahead
+    with pytest.raises(StudyUnfinished, match=r"studies \['ddqn_empty', 'perception', 'sac_entropy'\].*--only td3,ddpg"):
+        plan(choices={})
     monkeypatch.setattr(reproduce, "study_choices", lambda results=None: unfinished)
     with pytest.raises(SystemExit, match="ablate --only ddqn_empty"):
         main(["reproduce", "--only", "ddqn-dense-s3", "--no-studies"])

@@ -64,6 +64,7 @@ CONFIG_RULES: dict[str, Rule] = {
     "variant": choice(("2018", "2019")),
     "alpha": number(0, low_open=True),
     "target_entropy": optional(number(), "-dim(A)"),
+    "learn_alpha": flag(),
     "log_std_min": number(),  # and < log_std_max
     "log_std_max": number(),
     # DDPG

@@ -31,6 +31,16 @@ Paper (Chen, Yuan, Tomizuka 2019), Sec. IV-C (the algorithm) and V-B (the networ
   `alpha` = 0.2 by default. The three losses use the same sample and the same parameters and
   are stepped together, as in the original implementation: one backward pass, each loss
   reaching only its own network (the policy loss sees Q's weights detached).
+
+* Beyond the paper, an option (`learn_alpha=True`): the temperature learned as the 2019
+  version learns it (Haarnoja et al., 2018b), starting from `alpha`, so that the policy's
+  entropy stays near H_target = -dim(A) (`target_entropy`); a fourth loss is stepped with
+  the other three:
+
+      J_alpha = mean -log(alpha) (log pi_phi(a~|s) + H_target)
+
+  The paper leaves the temperature open (its alpha is a reward scale); the option is there
+  to be chosen, or not, on the validation stream.
 """
 
 from __future__ import annotations
@@ -56,8 +66,9 @@ class SACConfig:
     batch_size: int = 256
     buffer_size: int = 100_000
     learning_starts: int = 1000
-    alpha: float = 0.2  # entropy weight (fixed in 2018, initial value in 2019)
-    target_entropy: float | None = None  # 2019; None: -dim(A)
+    alpha: float = 0.2  # entropy weight (fixed in 2018 unless learn_alpha; initial value in 2019)
+    target_entropy: float | None = None  # H_target of a learned alpha (2019, or 2018 with learn_alpha); None: -dim(A)
+    learn_alpha: bool = False  # 2018: learn alpha as 2019 does (J_alpha); the 2019 version always learns it
     log_std_min: float = -20.0
     log_std_max: float = 2.0
 
@@ -150,25 +161,32 @@ class SAC(SoftActorCritic):
         self.v_target.load_state_dict(self.v.state_dict())
         self.v_target.requires_grad_(False)
         self.nets.update(dict(policy=self.policy, q=self.q, v=self.v, v_target=self.v_target))
-        self.optimizers["adam"] = adam(
-            [{"params": self.policy.parameters()}, {"params": self.q.parameters()}, {"params": self.v.parameters()}],
-            lr=self.config.learning_rate,
-        )
+        groups = [{"params": self.policy.parameters()}, {"params": self.q.parameters()}, {"params": self.v.parameters()}]
+        self.log_alpha = None
+        if self.config.learn_alpha:  # beyond the paper: log alpha learned by J_alpha
+            c = self.config
+            self.log_alpha = nn.Parameter(torch.tensor(math.log(c.alpha), device=self.device))
+            self.target_entropy = -float(self.n_act) if c.target_entropy is None else c.target_entropy  # H_target
+            self.nets.register_parameter("log_alpha", self.log_alpha)
+            groups.append({"params": [self.log_alpha]})
+            self.loss_names = ("loss_q", "loss_v", "loss_pi", "loss_alpha", "alpha", "entropy")
+        self.optimizers["adam"] = adam(groups, lr=self.config.learning_rate)
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         losses = self.losses(batch)
-        self.adam_step(losses["loss_q"] + losses["loss_v"] + losses["loss_pi"])
+        self.adam_step(losses["loss_q"] + losses["loss_v"] + losses["loss_pi"] + losses.get("loss_alpha", 0.0))
         polyak_(self.v_target.parameters(), self.v.parameters(), self.config.tau)  # psi' <- tau psi + (1 - tau) psi'
         self.n_updates += 1
         return {k: v.detach() for k, v in losses.items()}
 
     def losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """J_Q(theta_1) + J_Q(theta_2), J_V(psi) and J_pi(phi) on one mini-batch (one policy
-        sample a state), and the policy's entropy estimate -mean log pi_phi(a~|s)."""
+        sample a state), and the policy's entropy estimate -mean log pi_phi(a~|s); with
+        `learn_alpha`, J_alpha too and the alpha the losses used."""
         c = self.config
         s, a, r = batch["obs"].flatten(1), batch["action"], batch["reward"]
         s2, d = batch["next_obs"].flatten(1), batch["terminated"]
-        alpha = c.alpha
+        alpha = c.alpha if self.log_alpha is None else self.log_alpha.exp().detach()
 
         a_pi, log_pi = self.policy.sample(s, self.generator)  # a~ = f_phi(eps; s)
         qf1_pi, qf2_pi = self.q(torch.cat([s, a_pi], dim=1), detach=True).squeeze(-1)  # Q's weights detached
@@ -181,4 +199,8 @@ class SAC(SoftActorCritic):
         loss_q = 0.5 * ((q - q_hat) ** 2).mean(dim=1).sum()  # J_Q(theta_1) + J_Q(theta_2)
         loss_v = 0.5 * ((self.v(s).squeeze(-1) - v_hat) ** 2).mean()  # J_V(psi)
         loss_pi = (alpha * log_pi - min_qf_pi).mean()  # J_pi(phi)  (eq. 15)
-        return {"loss_q": loss_q, "loss_v": loss_v, "loss_pi": loss_pi, "entropy": -log_pi.mean()}
+        losses = {"loss_q": loss_q, "loss_v": loss_v, "loss_pi": loss_pi, "entropy": -log_pi.mean()}
+        if self.log_alpha is not None:
+            losses["loss_alpha"] = -(self.log_alpha * (log_pi.detach() + self.target_entropy)).mean()  # J_alpha
+            losses["alpha"] = alpha
+        return losses

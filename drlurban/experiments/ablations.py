@@ -43,7 +43,13 @@ Comparisons (SAC unless said):
   needs about 0.21), the Q-weighted draw's temperature kappa 1 against 0.2, the rewards
   regressed at scale 1 against 0.1 (the Huber loss's quadratic zone), epsilon decaying over
   100 000 decisions against 30 000; on the paper-budget VAE, as the retrained agents will be.
-  `choose` picks among them by the rule written there, on validation episodes only.
+  `choose` picks among them by the rule written there, on validation episodes only;
+- `sac_entropy`: SAC's temperature, fixed at alpha = 0.2 against learned towards the entropy
+  -dim(A) as SAC 2019 learns it (`learn_alpha`, drlurban.agents.sac), on the paper-budget
+  VAE for 200 000 decisions; its fixed-alpha runs are the perception study's paper-state runs.
+
+The reproduction plan (drlurban.experiments.reproduce) takes the choices of the last three
+studies for its rows.
 
 A variant's key is `<algo>-<name>`, or `<algo>-<scenario>-<name>` off the dense roundabout.
 
@@ -121,6 +127,8 @@ VARIANTS = {v.key: v for v in [
             needs=PAPER_BUDGET_VELOCITY_VAE, steps=PERCEPTION_STEPS),
     Variant("sac", "vae_paper_motion", {"observation_config": {"vae": PAPER_BUDGET_VAE, "motion": MOTION}},
             needs=PAPER_BUDGET_VAE, steps=PERCEPTION_STEPS),
+    Variant("sac", "vae_paper_alpha", {"observation_config": {"vae": PAPER_BUDGET_VAE}}, {"learn_alpha": True},
+            needs=PAPER_BUDGET_VAE, steps=PERCEPTION_STEPS),
     Variant("ddqn", "base"),
     Variant("ddqn", "uniform", agent_config={"exploration": "uniform"}),
     Variant("ddqn", "mse", agent_config={"loss": "mse", "max_grad_norm": None}),
@@ -149,6 +157,9 @@ COMPARISONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "perception": ("paper-budget VAE, 200k decisions: the paper's state vs speed-stretched boxes vs "
                    "+ speed, steering and the latent's change",
                    ("sac-vae_paper", "sac-vae_paper_velocity", "sac-vae_paper_motion")),
+    "sac_entropy": ("SAC, paper-budget VAE, 200k decisions: alpha fixed at 0.2 (ours; the paper's is a reward scale of 1) "
+                    "vs learned towards the entropy -dim(A), as SAC 2019 learns it",
+                    ("sac-vae_paper", "sac-vae_paper_alpha")),
     "ddqn_empty": ("DDQN, empty roundabout, 100k decisions: the paper-faithful settings vs 7 steering levels vs "
                    "kappa 0.2 vs rewards x 0.1 vs epsilon over 30k",
                    ("ddqn-empty-base", "ddqn-empty-steer7", "ddqn-empty-kappa02", "ddqn-empty-scale01",

@@ -5,8 +5,9 @@ DDQN, TD3 and SAC on dense traffic with PLAN_SEEDS seeds each and on the empty r
 the DDPG front-view baseline there, and an extra row beyond the paper, SAC + motion, the
 state the perception study kept. What the paper leaves open is chosen on the validation
 stream by the ablation studies (`ablations.choose`), never on test episodes: DDQN's action
-set, temperature, reward scale and epsilon by the `ddqn_empty` study, the motion row's state
-by `perception`. A row whose study is unfinished is refused, naming the command that
+set, temperature, reward scale and epsilon by the `ddqn_empty` study, SAC's temperature
+(fixed or learned) by `sac_entropy`, the motion row's state by `perception` (its temperature
+that of the perception study's runs, fixed). A row whose study is unfinished is refused, naming the command that
 finishes it.
 
 A sweep is a list of independent jobs (algorithm x scenario x seed), each a training run;
@@ -69,7 +70,7 @@ class Row:
 
 
 ROWS = (
-    Row("sac", "sac"),
+    Row("sac", "sac", study="sac_entropy"),  # the temperature: fixed alpha 0.2 or learned (the paper's is a reward scale)
     Row("td3", "td3"),
     Row("ddqn", "ddqn", study="ddqn_empty"),  # the action set, kappa, reward scale, epsilon: the paper leaves them open
     Row("sac-motion", "sac", variant="motion", study="perception", scenarios=("dense",)),  # ours + motion
