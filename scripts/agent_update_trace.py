@@ -15,8 +15,8 @@ agent that claims to change no behaviour is checked against the trace of the cod
 
 The same code gives the same trace on one kind of CPU only: float32 sums are rounded in an
 order that depends on the CPU (its vector width, its BLAS kernels), so the last bits of a
-loss differ between, say, the Intel Xeon that made `OUT` and the shipped results and an AMD
-EPYC, and 300 updates later the weights do too. `--add-cpu` records this CPU's trace beside
+loss differ between, say, the CPU that made `OUT` and the shipped results and an AMD EPYC,
+and 300 updates later the weights do too. `--add-cpu` records this CPU's trace beside
 the reference, under its description (`cpu_description`), in `OTHER_CPUS`; run it with the
 code before a change, so that the change can be checked bit for bit on this CPU too.
 

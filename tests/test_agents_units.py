@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from arithmetic import same_trace, trace_script
 from drlurban.agents import ALGOS, DDPG, DDQN, SAC, SAC2019, TD3, ReplayBuffer, SACConfig, TD3Config, load, make_config, summarize
 from drlurban.agents.cli import add_evaluate_parser, add_train_parser, env_kwargs_for, parse_env_overrides, parse_overrides
 from drlurban.agents.buffer import NStepTransitions
@@ -344,26 +345,7 @@ def test_ensemble_matches_members():
 
 
 # -- behaviour kept: the recorded trace ------------------------------------------------------------
-def _trace_script():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "agent_update_trace.py"
-    spec = importlib.util.spec_from_file_location("agent_update_trace", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-TRACE = _trace_script()
-
-
-def _same_trace(now: dict, recorded: dict) -> bool:
-    """The same actions, logged losses and final weights; the record may log more losses
-    than the agent now does (SAC once padded its log with zeros)."""
-    return (now["actions"] == recorded["actions"] and set(now["losses"]) <= set(recorded["losses"])
-            and all(values == recorded["losses"][loss] for loss, values in now["losses"].items())
-            and now["nets"] == recorded["nets"])
+TRACE = trace_script()
 
 
 @pytest.mark.parametrize("name", list(TRACE.AGENTS))
@@ -379,9 +361,9 @@ def test_updates_repeat_the_recorded_trace(name):
     reference, own = TRACE.recorded_traces()
     now = TRACE.trace(name, reference[name]["updates"])
     if own is not None:
-        assert _same_trace(now, own[name]), f"not the trace recorded on this CPU ({TRACE.cpu_description()})"
+        assert same_trace(now, own[name]), f"not the trace recorded on this CPU ({TRACE.cpu_description()})"
         return
-    if _same_trace(now, reference[name]):
+    if same_trace(now, reference[name]):
         return
     assert now == TRACE.trace(name, reference[name]["updates"])  # repeatable on this CPU
     assert set(now["losses"]) <= set(reference[name]["losses"])

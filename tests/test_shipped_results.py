@@ -11,7 +11,8 @@ import pytest
 
 from drlurban.agents.evaluation import evaluate
 from drlurban.task.vocabulary import TEST, episode_seed
-from drlurban.experiments.demo import run_episode
+from arithmetic import rounds_as_the_shipped_runs, warn_other_cpu
+from drlurban.experiments.demo import replay_verdict, run_episode
 from drlurban.task.route import CHECKPOINTS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,29 +51,47 @@ def test_a_snapshot_is_an_earlier_budget_of_a_shipped_run_and_repeats_its_episod
     run = RESULTS / f"{job['algo']}-{job['scenario']}-s{job['seed']}"
     assert snapshot.name == f"{run.name}-{job['steps'] // 1000}k" and run in RUNS
     assert job["steps"] < json.loads((run / "summary.json").read_text())["job"]["steps"]
-    published = pd.read_csv(snapshot / "episodes.csv").head(1)
-    again = pd.DataFrame(evaluate(snapshot, episodes=1, seed=summary["evaluation_seed"])["per_episode"])
+    assert_repeats(snapshot, pd.read_csv(snapshot / "episodes.csv").head(1), summary["evaluation_seed"])
+
+
+def assert_repeats(run: Path, published: pd.DataFrame, seed: int) -> pd.DataFrame:
+    """Evaluating `run` again on the seeds of `published` (its first episodes) drives them:
+    the published episodes themselves on a CPU that rounds as the one that made them
+    (tests/arithmetic.py), else the same episodes twice on this CPU (with a warning)."""
+    again = pd.DataFrame(evaluate(run, episodes=len(published), seed=seed)["per_episode"])
+    assert list(again["seed"]) == list(published["seed"])
+    if rounds_as_the_shipped_runs():
+        expected = published
+    else:
+        expected = pd.DataFrame(evaluate(run, episodes=len(published), seed=seed)["per_episode"])
+        warn_other_cpu(f"{run.name}'s episodes")
     for column in ("seed", "length", "checkpoint", "termination"):
-        assert list(again[column]) == list(published[column])
-    assert list(again["return"]) == pytest.approx(list(published["return"]), rel=1e-9)
+        assert list(again[column]) == list(expected[column])
+    assert list(again["return"]) == pytest.approx(list(expected["return"]), rel=1e-9)
+    return again
 
 
 def test_evaluating_the_shipped_sac_agent_repeats_its_published_episodes():
     run = RESULTS / "sac-dense-s0"
-    published = pd.read_csv(run / "episodes.csv").head(2)
     summary = json.loads((run / "summary.json").read_text())
-    again = pd.DataFrame(evaluate(run, episodes=2, seed=summary["evaluation_seed"])["per_episode"])
-    for column in ("seed", "length", "checkpoint", "termination"):
-        assert list(again[column]) == list(published[column])
-    assert list(again["return"]) == pytest.approx(list(published["return"]), rel=1e-9)
+    assert_repeats(run, pd.read_csv(run / "episodes.csv").head(2), summary["evaluation_seed"])
 
 
 def test_the_demo_drives_the_published_episode_of_its_seed():
+    """The demo drives the episode `evaluate` drives on the same seed (on any CPU), which is
+    the published one on a CPU that rounds as the one that made it."""
     run = RESULTS / "sac-dense-s0"
     first = pd.read_csv(run / "episodes.csv").iloc[0]
     frames, info, total = run_episode("dense", int(first["seed"]), run)
-    assert len(frames) - 1 == first["length"] and info["checkpoint"] == first["checkpoint"]
-    assert total == pytest.approx(first["return"], rel=1e-9)
+    summary = json.loads((run / "summary.json").read_text())
+    evaluated = assert_repeats(run, pd.read_csv(run / "episodes.csv").head(1), summary["evaluation_seed"]).iloc[0]
+    assert len(frames) - 1 == evaluated["length"] and info["checkpoint"] == evaluated["checkpoint"]
+    assert total == pytest.approx(evaluated["return"], rel=1e-9)
+    same = len(frames) - 1 == first["length"] and info["termination"] == first["termination"]
+    assert same or not rounds_as_the_shipped_runs()
+    verdict = replay_verdict(first, frames, info, total)
+    assert verdict.startswith("the replay is the recorded episode" if same else "the replay is not the recorded episode")
+    assert replay_verdict(first, frames[:10], {"termination": None}, 0.0).startswith("only the first 9 decisions")
 
 
 def test_the_results_readmes_are_what_their_script_writes(tmp_path, monkeypatch):
