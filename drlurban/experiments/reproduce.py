@@ -40,8 +40,8 @@ from pathlib import Path
 
 from drlurban.experiments import ablations
 from drlurban.experiments.jobs import Job, SettingsChanged
-from drlurban.sim.checks import positive_int
 from drlurban.experiments.runners import add_backend_arguments, make_runner
+from drlurban.sim.checks import positive_int
 from drlurban.vae.model import PAPER_BUDGET_WEIGHTS
 
 
@@ -114,16 +114,16 @@ def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
     """The retrained Table I: every row of ROWS on the plan's VAE, DDQN, TD3, SAC and SAC +
     motion on dense traffic with `seeds` seeds (default PLAN_SEEDS; 1 with `quick`), DDQN,
     TD3 and SAC on the empty roundabout with up to EMPTY_SEEDS, and the DDPG front-view
-    baseline there (one seed). Seed by seed (every
-    row's seed 0 first), so a table of fewer seeds can be read while the plan goes on.
+    baseline there (one seed). Seed by seed (every row's seed 0 first), so a table of fewer
+    seeds can be read while the plan goes on.
     `only`: comma-separated row keys ("sac", "sac-motion", ...), scenarios or job names.
     `choices`: the studies' choices (default `study_choices()`); a chosen row whose study is
     unfinished raises StudyUnfinished.
 
     Full budget: 200k decisions a run (the paper trained 140 to 200 "epochs" of unstated
     size), TEST_EPISODES test episodes a seed; quick: 2k decisions and 5 episodes, for a
-    smoke test of the whole pipeline in minutes, where a study has made no choice yet with
-    the DDQN study's paper setting and the perception study's motion variant.
+    smoke test of the whole pipeline in minutes, taking for a study that has made no choice
+    yet its paper setting (its first variant), and for the perception study its motion variant.
     """
     steps, every, eval_steps, episodes = (2_000, 1_000, 200, 5) if quick else (FULL_STEPS, 5_000, 1_000, TEST_EPISODES)
     seeds = seeds or (1 if quick else PLAN_SEEDS)
