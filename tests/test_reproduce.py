@@ -179,6 +179,11 @@ def test_a_run_scored_on_another_stream_is_not_published_for_the_job(tmp_path):
     assert published(job, tmp_path) is not None
     with pytest.raises(ValueError, match="accepted: \\['test', 'validation'\\]"):
         Job("sac", "dense", 0, 100, stream="training")
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match=f"selection_episodes must be a whole number >= 1, got {bad!r}"):
+            Job("sac", "dense", 0, 100, selection_episodes=bad)
+    with pytest.raises(ValueError, match="episodes must be a whole number >= 1, got -5"):
+        Job("sac", "dense", 0, 100, episodes=-5)
 
 
 CHOSEN = {"ddqn_empty": "ddqn-empty-kappa02", "perception": "sac-vae_paper_motion", "sac_entropy": "sac-vae_paper"}

@@ -13,11 +13,11 @@ Which agent is published, and on which episodes it is scored (the streams of
 `drlurban.task.vocabulary`). A run saves its agent every `agent_every` decisions. After
 training, a job of the reproduction (`stream="test"`) scores the agents saved in the last half
 of its training (at or after half its budget, the last agent included) on the validation
-stream, `selection_episodes` episodes each, and publishes the best (`select_agent`: the highest goal
-share; ties go to the higher share at the checkpoint before it, from the desired exit back to
-the entrance, then to the later agent). That one agent is then scored on `episodes` episodes of the
-test stream, and so is the last agent, beside it. A run that saved no agent in its last half publishes its last
-agent. A job of the ablations (`stream="validation"`) publishes its last agent scored on the
+stream, `selection_episodes` episodes each, and publishes the best (`select_agent`: the
+highest goal share; ties go to the higher share at the checkpoint before it, from the desired
+exit back to the entrance, then to the later agent). That one agent is then scored on
+`episodes` episodes of the test stream, and so is the last agent, beside it. A run that saved
+no agent in its last half publishes its last agent. A job of the ablations (`stream="validation"`) publishes its last agent scored on the
 validation stream: the ablations choose between settings, and choices are made there.
 
 Results of a job `<algo>-<scenario>-s<seed>` under the results folder:
@@ -73,8 +73,9 @@ class Job:
         if self.stream not in ("test", "validation"):
             raise ValueError(f"unknown evaluation stream {self.stream!r}; accepted: ['test', 'validation']")
         for name in ("episodes", "selection_episodes"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(f"{name} must be a whole number >= 1, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
 
     @property
     def name(self) -> str:
