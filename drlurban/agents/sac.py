@@ -137,6 +137,20 @@ class SoftActorCritic(Agent):
     def explore(self, obs, step: int, episode_step: int) -> np.ndarray:
         return self.act(obs, deterministic=False)
 
+    def learned_temperature(self) -> nn.Parameter:
+        """log alpha as a parameter of `nets`, starting from `alpha`, and H_target
+        (`target_entropy`; None: -dim(A)) for `temperature_loss`: the 2019 version's learned
+        temperature, and the 2018 version's with `learn_alpha`."""
+        c = self.config
+        self.target_entropy = -float(self.n_act) if c.target_entropy is None else c.target_entropy  # H_target
+        log_alpha = nn.Parameter(torch.tensor(math.log(c.alpha), device=self.device))
+        self.nets.register_parameter("log_alpha", log_alpha)
+        return log_alpha
+
+    def temperature_loss(self, log_pi: torch.Tensor) -> torch.Tensor:
+        """J_alpha = mean -log(alpha) (log pi_phi(a~|s) + H_target)."""
+        return -(self.log_alpha * (log_pi.detach() + self.target_entropy)).mean()
+
     def adam_step(self, total_loss: torch.Tensor) -> None:
         """One Adam step on the sum of the losses: one backward pass, each loss reaching only
         its own network."""
@@ -164,10 +178,7 @@ class SAC(SoftActorCritic):
         groups = [{"params": self.policy.parameters()}, {"params": self.q.parameters()}, {"params": self.v.parameters()}]
         self.log_alpha = None
         if self.config.learn_alpha:  # beyond the paper: log alpha learned by J_alpha
-            c = self.config
-            self.log_alpha = nn.Parameter(torch.tensor(math.log(c.alpha), device=self.device))
-            self.target_entropy = -float(self.n_act) if c.target_entropy is None else c.target_entropy  # H_target
-            self.nets.register_parameter("log_alpha", self.log_alpha)
+            self.log_alpha = self.learned_temperature()
             groups.append({"params": [self.log_alpha]})
             self.loss_names = ("loss_q", "loss_v", "loss_pi", "loss_alpha", "alpha", "entropy")
         self.optimizers["adam"] = adam(groups, lr=self.config.learning_rate)
@@ -201,6 +212,6 @@ class SAC(SoftActorCritic):
         loss_pi = (alpha * log_pi - min_qf_pi).mean()  # J_pi(phi)  (eq. 15)
         losses = {"loss_q": loss_q, "loss_v": loss_v, "loss_pi": loss_pi, "entropy": -log_pi.mean()}
         if self.log_alpha is not None:
-            losses["loss_alpha"] = -(self.log_alpha * (log_pi.detach() + self.target_entropy)).mean()  # J_alpha
+            losses["loss_alpha"] = self.temperature_loss(log_pi)  # J_alpha
             losses["alpha"] = alpha
         return losses

@@ -23,10 +23,7 @@ and the variant in its config, and it builds the class of that variant.
 
 from __future__ import annotations
 
-import math
-
 import torch
-import torch.nn as nn
 
 from drlurban.agents.common import EnsembleMLP, adam, polyak_
 from drlurban.agents.sac import SAC, SACConfig, SoftActorCritic
@@ -45,10 +42,8 @@ class SAC2019(SoftActorCritic):
         self.q_target = EnsembleMLP(2, (self.n_obs + self.n_act, *c.hidden_sizes, 1)).to(self.device)  # Q_theta'1, Q_theta'2
         self.q_target.load_state_dict(self.q.state_dict())
         self.q_target.requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(math.log(c.alpha), device=self.device))
-        self.target_entropy = -float(self.n_act) if c.target_entropy is None else c.target_entropy  # H_target
         self.nets.update(dict(policy=self.policy, q=self.q, q_target=self.q_target))
-        self.nets.register_parameter("log_alpha", self.log_alpha)
+        self.log_alpha = self.learned_temperature()  # log alpha and H_target
         self.optimizers["adam"] = adam(
             [{"params": self.policy.parameters()}, {"params": self.q.parameters()}, {"params": [self.log_alpha]}],
             lr=c.learning_rate,
@@ -82,7 +77,7 @@ class SAC2019(SoftActorCritic):
         q = self.q(torch.cat([s, a], dim=1)).squeeze(-1)  # Q_theta1(s, a), Q_theta2(s, a): shape (2, B)
         loss_q = 0.5 * ((q - q_hat) ** 2).mean(dim=1).sum()  # J_Q(theta_1) + J_Q(theta_2)
         loss_pi = (alpha * log_pi - min_qf_pi).mean()  # J_pi(phi)
-        loss_alpha = -(self.log_alpha * (log_pi.detach() + self.target_entropy)).mean()  # J_alpha
+        loss_alpha = self.temperature_loss(log_pi)  # J_alpha
         return {"loss_q": loss_q, "loss_pi": loss_pi, "loss_alpha": loss_alpha, "alpha": alpha, "entropy": -log_pi.mean()}
 
 
