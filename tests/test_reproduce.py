@@ -20,13 +20,17 @@ from drlurban.experiments.jobs import (Job, RunFailed, SettingsChanged, candidat
                                       settings_changes)
 from drlurban.experiments.local_runner import LocalRunner
 from drlurban.experiments import reproduce
-from drlurban.experiments.reproduce import EMPTY_SEEDS, PLAN_SEEDS, PLAN_VAE, TEST_EPISODES, StudyUnfinished, plan
+from drlurban.experiments.reproduce import (EMPTY_SEEDS, PLAN_PRECISION, PLAN_SEEDS, PLAN_VAE, TEST_EPISODES,
+                                            StudyUnfinished, plan)
 from drlurban.experiments.runners import make_runner
 from drlurban.experiments.run_log import log_path
 from drlurban.experiments.results_table import (curve_folders, failure_table, format_failures, format_table, load_runs,
                                                  success_table)
 from drlurban.experiments.statistics import compare_with_published, two_level_interval, wilson
 from drlurban.task.vocabulary import VALIDATION, episode_seed
+
+
+F64 = {"precision": PLAN_PRECISION}  # the plan's jobs' arithmetic of the encoder and greedy actions
 
 
 def fake_run(tmp_path, algo, seed, checkpoints, scenario="dense", steps=None, variant=""):
@@ -193,7 +197,7 @@ def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
     jobs = plan(choices=CHOSEN)
     names = [job.name for job in jobs]
     assert len(names) == len(set(names)) == 4 * PLAN_SEEDS + 3 * EMPTY_SEEDS + 1
-    assert all(job.overrides == {} for job in jobs if job.algo == "sac")  # sac_entropy kept the fixed alpha
+    assert all(job.overrides == F64 for job in jobs if job.algo == "sac")  # sac_entropy kept the fixed alpha
     assert {"sac-dense-s9", "td3-dense-s9", "ddqn-dense-s9", "sac-dense-motion-s9", "sac-empty-s2", "td3-empty-s2",
             "ddqn-empty-s2", "ddpg-empty-s0"} <= set(names)
     assert names[:8] == ["sac-dense-s0", "td3-dense-s0", "ddqn-dense-s0", "sac-dense-motion-s0", "sac-empty-s0",
@@ -204,29 +208,33 @@ def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
     for job in jobs:
         vae = job.env_config.get("observation_config", {}).get("vae")
         assert vae == (None if job.algo == "ddpg" else PLAN_VAE), job.name
+        # scored in float64, encoder and greedy actions: the published episodes repeat on any CPU
+        assert job.overrides["precision"] == PLAN_PRECISION == "float64", job.name
+        assert job.env_config.get("observation_config", {}).get("precision") == (None if job.algo == "ddpg" else "float64")
         assert job.env_kwargs()["observation"] == ("front" if job.algo == "ddpg" else "latent")
     ddqn = [job for job in jobs if job.algo == "ddqn"]
-    assert all(job.overrides == {"temperature": 0.2} for job in ddqn)  # the study's choice, dense and empty alike
+    assert all(job.overrides == {"temperature": 0.2, **F64} for job in ddqn)  # the study's choice, dense and empty alike
     motion = [job for job in jobs if job.variant == "motion"]
     assert len(motion) == PLAN_SEEDS and all(job.env_config["observation_config"]["motion"] ==
                                              ["speed", "steering", "latent_change"] for job in motion)
-    assert all(not job.overrides and set(job.env_config) == {"observation_config"}
+    assert all(job.overrides == F64 and set(job.env_config) == {"observation_config"}
                for job in jobs if job.algo in ("sac", "td3") and not job.variant)
     learned = plan(only="sac,sac-motion", seeds=2, choices={**CHOSEN, "sac_entropy": "sac-vae_paper_alpha"})
     assert [(job.name, job.overrides) for job in learned] == [
-        ("sac-dense-s0", {"learn_alpha": True}), ("sac-dense-motion-s0", {}), ("sac-empty-s0", {"learn_alpha": True}),
-        ("sac-dense-s1", {"learn_alpha": True}), ("sac-dense-motion-s1", {}), ("sac-empty-s1", {"learn_alpha": True})]
+        ("sac-dense-s0", {"learn_alpha": True, **F64}), ("sac-dense-motion-s0", F64),
+        ("sac-empty-s0", {"learn_alpha": True, **F64}), ("sac-dense-s1", {"learn_alpha": True, **F64}),
+        ("sac-dense-motion-s1", F64), ("sac-empty-s1", {"learn_alpha": True, **F64})]
     quick = plan(quick=True, choices={})  # a smoke test needs no study
     assert len(quick) == 8 and all(job.steps < 10_000 for job in quick)
 
 
 def test_the_studies_choices_set_what_the_paper_leaves_open():
     steer7 = plan(only="ddqn", choices={**CHOSEN, "ddqn_empty": "ddqn-empty-steer7"})
-    assert all(job.env_config["discrete_steering"] == [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3] and not job.overrides
-               and job.env_config["observation_config"] == {"vae": PLAN_VAE} for job in steer7)
+    assert all(job.env_config["discrete_steering"] == [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3] and job.overrides == F64
+               and job.env_config["observation_config"] == {"vae": PLAN_VAE, **F64} for job in steer7)
     velocity = plan(only="sac-motion", choices={**CHOSEN, "perception": "sac-vae_paper_velocity"})
     assert [job.name for job in velocity] == [f"sac-dense-motion-s{s}" for s in range(PLAN_SEEDS)]
-    assert velocity[0].env_config["observation_config"] == {"vae": "data/vae-velocity-paper/vae.pt",
+    assert velocity[0].env_config["observation_config"] == {"vae": "data/vae-velocity-paper/vae.pt", **F64,
                                                             "birdview": {"velocity_horizon": 1.0}}
     assert plan(only="sac-motion", choices={**CHOSEN, "perception": "sac-vae_paper"}) == []  # the paper's state won
     assert [job.name for job in plan(only="td3", seeds=2, choices={})] == ["td3-dense-s0", "td3-empty-s0",
@@ -266,7 +274,7 @@ def test_the_one_command_runs_the_unfinished_study_first_then_the_rows_it_choose
     (study_names, study_results, _), summary, (names, results, jobs) = calls
     assert study_names == [f"ddqn-empty-{v}-s{s}" for v in ("base", "steer7", "kappa02", "scale01", "eps30k")
                            for s in range(3)] and study_results == studies and summary == ("summary", studies)
-    assert names == ["ddqn-dense-s3"] and results == tmp_path / "results" and jobs[0].overrides == {"temperature": 0.2}
+    assert names == ["ddqn-dense-s3"] and results == tmp_path / "results" and jobs[0].overrides == {"temperature": 0.2, **F64}
     assert "first the ablation study ['ddqn_empty']" in capsys.readouterr().out
 
 

@@ -10,6 +10,7 @@ import dataclasses
 from typing import Callable
 
 from drlurban.agents import agent_file
+from drlurban.agents.common import GREEDY_DTYPES
 from drlurban.agents.ddpg import DDPG
 from drlurban.agents.ddqn import DDQN
 from drlurban.agents.sac2019 import sac_agent
@@ -34,6 +35,7 @@ CONFIG_RULES: dict[str, Rule] = {
     "learning_starts": integer(0),
     "hidden_sizes": _LAYERS,
     "learning_rate": _RATE,
+    "precision": choice(tuple(GREEDY_DTYPES)),
     # DDQN
     "target_update_interval": integer(1),
     "ddqn.exploration": choice(("q_weighted", "uniform")),

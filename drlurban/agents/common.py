@@ -9,6 +9,7 @@ them.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import asdict
 from typing import Callable, Iterable, Sequence
@@ -100,6 +101,10 @@ def check_unit_box(action_space) -> None:
         raise ValueError(f"expected an action space of [-1, 1]^n, got low={low} high={high}")
 
 
+#: The arithmetic of greedy actions, by the agents' setting `precision` (`Agent.greedy`).
+GREEDY_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
 class Agent:
     """What the training loop, `load()` and `evaluate()` need from an agent.
 
@@ -125,16 +130,41 @@ class Agent:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.n_updates = 0
+        self.greedy_dtype = GREEDY_DTYPES[getattr(self.config, "precision", "float32")]
+        self._greedy_copies: dict[int, tuple[tuple, nn.Module]] = {}
         self.nets = nn.ModuleDict()
         self.optimizers: dict[str, torch.optim.Optimizer] = {}
 
     # -- acting -------------------------------------------------------------------------------
-    def obs_tensor(self, obs) -> tuple[torch.Tensor, bool]:
-        """A batch tensor from one observation or a batch of them; the flag says it was one."""
-        dtype = np.uint8 if self.observation_space.dtype == np.uint8 else np.float32  # as the buffer stores them
+    def obs_tensor(self, obs, greedy: bool = False) -> tuple[torch.Tensor, bool]:
+        """A batch tensor from one observation or a batch of them; the flag says it was one.
+        Images stay uint8; other observations are float32, as the buffer stores them, or with
+        `greedy` in the arithmetic of greedy actions (`greedy_dtype`)."""
+        dtype = np.uint8 if self.observation_space.dtype == np.uint8 else np.float32
         x = torch.as_tensor(np.asarray(obs, dtype=dtype), device=self.device)
+        if greedy and x.is_floating_point():
+            x = x.to(self.greedy_dtype)
         single = x.dim() == len(self.observation_space.shape)
         return (x.unsqueeze(0) if single else x), single
+
+    def greedy(self, module: nn.Module) -> nn.Module:
+        """`module` in the arithmetic of greedy actions: itself with `precision="float32"` (the
+        default, and that of every run before the setting existed); with "float64" a float64
+        copy of it, made again whenever its weights changed (an optimizer step or a load).
+
+        Why float64: a float32 convolution or matrix product rounds by the CPU's instruction
+        set (oneDNN and MKL pick their kernels by it), and a policy near a decision boundary
+        then drives another episode from the same seed on another kind of CPU. Computed in
+        float64 and cast to float32 at the end, the same weights give the same actions on
+        every instruction set tried (tests/test_greedy_precision.py)."""
+        if self.greedy_dtype == torch.float32:
+            return module
+        version = tuple((p.data_ptr(), p._version) for p in module.parameters())
+        cached = self._greedy_copies.get(id(module))
+        if cached is None or cached[0] != version:
+            cached = (version, copy.deepcopy(module).to(self.greedy_dtype).requires_grad_(False))
+            self._greedy_copies[id(module)] = cached
+        return cached[1]
 
     def act(self, obs, deterministic: bool = True):
         raise NotImplementedError

@@ -64,6 +64,7 @@ class DDPGConfig:
     learning_starts: int = 0  # Lillicrap et al. explore with the OU noise from the start
     ou_theta: float = 0.15
     ou_sigma: float = 0.2
+    precision: str = "float32"  # greedy actions' arithmetic: "float32" or "float64" (`Agent.greedy`)
 
 
 @contextmanager
@@ -92,7 +93,7 @@ class ConvEncoder(nn.Module):
             self.n_features = self.conv(torch.zeros(1, image_shape[2], h, w)).shape[1]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.conv(x.permute(0, 3, 1, 2).float().div(255.0))
+        return self.conv(x.permute(0, 3, 1, 2).to(self.conv[0].weight.dtype).div(255.0))
 
 
 def _small_init(layer: nn.Linear, bound: float) -> nn.Linear:
@@ -156,13 +157,14 @@ class DDPG(Agent):
 
     # -- acting -------------------------------------------------------------------------------
     @torch.no_grad()
-    def _mu(self, obs) -> np.ndarray:
-        x, single = self.obs_tensor(obs)
-        a = self.actor(x).cpu().numpy()
+    def _mu(self, obs, greedy: bool = False) -> np.ndarray:
+        """mu(s); with `greedy` in the arithmetic of greedy actions (`Agent.greedy`)."""
+        x, single = self.obs_tensor(obs, greedy)
+        a = (self.greedy(self.actor) if greedy else self.actor)(x).cpu().numpy()
         return a[0] if single else a
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
-        a = self._mu(obs)
+        a = self._mu(obs, greedy=deterministic)
         if not deterministic:
             a = np.clip(a + self._ou_step(), -1.0, 1.0)
         return a.astype(np.float32)

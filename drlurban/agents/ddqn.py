@@ -90,6 +90,7 @@ class DDQNConfig:
     dueling: bool = False  # True: the last hidden layer splits into a value and an advantage stream
     n_step: int = 1  # rewards summed in a target before it bootstraps (1: the paper's one-step target)
     reward_scale: float = 1.0  # the rewards regressed on are r x this (Q in those units; 1: the task's own)
+    precision: str = "float32"  # greedy actions' arithmetic: "float32" or "float64" (`Agent.greedy`)
 
 
 #: the regression loss of Q(s, a; theta) onto y, by name
@@ -161,9 +162,11 @@ class DDQN(Agent):
         self.optimizers["adam"] = adam([{"params": self.q.parameters()}], lr=c.learning_rate)
 
     @torch.no_grad()
-    def q_values(self, obs) -> np.ndarray:
-        x, single = self.obs_tensor(obs)
-        q = self.q(x.flatten(1)).cpu().numpy()
+    def q_values(self, obs, greedy: bool = True) -> np.ndarray:
+        """Q(s, .; theta), by default in the arithmetic of greedy actions (`Agent.greedy`), the
+        values the greedy action is the argmax of; the exploration draws on float32 ones."""
+        x, single = self.obs_tensor(obs, greedy)
+        q = (self.greedy(self.q) if greedy else self.q)(x.flatten(1)).cpu().numpy()
         return q[0] if single else q
 
     def act(self, obs, deterministic: bool = True):
@@ -182,10 +185,10 @@ class DDQN(Agent):
     def _epsilon_greedy(self, obs, epsilon: float) -> int:
         n = int(self.action_space.n)
         if self.rng.random() >= epsilon:
-            return int(np.argmax(self.q_values(obs)))
+            return int(np.argmax(self.q_values(obs, greedy=False)))
         if self.config.exploration == "uniform":
             return int(self.rng.integers(n))
-        p = q_weighted_probabilities(self.q_values(obs), self.config.temperature)
+        p = q_weighted_probabilities(self.q_values(obs, greedy=False), self.config.temperature)
         return int(self.rng.choice(n, p=p))
 
     @torch.no_grad()

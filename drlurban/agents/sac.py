@@ -71,6 +71,7 @@ class SACConfig:
     learn_alpha: bool = False  # 2018: learn alpha as 2019 does (J_alpha); the 2019 version always learns it
     log_std_min: float = -20.0
     log_std_max: float = 2.0
+    precision: str = "float32"  # greedy actions' arithmetic: "float32" or "float64" (`Agent.greedy`)
 
 
 class GaussianPolicy(nn.Module):
@@ -125,10 +126,10 @@ class SoftActorCritic(Agent):
 
     @torch.no_grad()
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
-        x, single = self.obs_tensor(obs)
+        x, single = self.obs_tensor(obs, greedy=deterministic)
         x = x.flatten(1)
         if deterministic:
-            a = torch.tanh(self.policy(x)[0])
+            a = torch.tanh(self.greedy(self.policy)(x)[0])
         else:
             a = self.policy.sample(x, self.generator)[0]
         a = a.cpu().numpy().astype(np.float32)

@@ -68,6 +68,7 @@ class TD3Config:
     decay_steps: int = 100_000  # T
     max_episode_steps: int = 500  # T_p
     gaussian_sigma: float = 0.1
+    precision: str = "float32"  # greedy actions' arithmetic: "float32" or "float64" (`Agent.greedy`)
 
 
 def exploration_sigma(step: int, episode_step: int, delta, T: int = 100_000, T_p: int = 500) -> np.ndarray:
@@ -129,13 +130,14 @@ class TD3(Agent):
 
     # -- acting -------------------------------------------------------------------------------
     @torch.no_grad()
-    def _pi(self, obs) -> np.ndarray:
-        x, single = self.obs_tensor(obs)
-        a = self.policy(x.flatten(1)).cpu().numpy()
+    def _pi(self, obs, greedy: bool = False) -> np.ndarray:
+        """mu_phi(s); with `greedy` in the arithmetic of greedy actions (`Agent.greedy`)."""
+        x, single = self.obs_tensor(obs, greedy)
+        a = (self.greedy(self.policy) if greedy else self.policy)(x.flatten(1)).cpu().numpy()
         return a[0] if single else a
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
-        a = self._pi(obs)
+        a = self._pi(obs, greedy=deterministic)
         if not deterministic:
             a = np.clip(a + self.rng.normal(0.0, self.config.gaussian_sigma, a.shape), -1.0, 1.0)
         return a.astype(np.float32)

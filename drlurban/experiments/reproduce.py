@@ -54,6 +54,11 @@ TEST_EPISODES = 100
 EMPTY_SEEDS = 3  # each algorithm on the empty roundabout (the paper shows curves, no table)
 PLAN_RESULTS = Path("data/retraining")  # until the retrained table replaces data/results
 FULL_STEPS = 200_000
+#: The arithmetic of the plan's encoder and greedy actions (the latent observation's and every
+#: agent's `precision`): in float64 the published episodes repeat on any kind of CPU, where
+#: float32 rounds by the instruction set and replays there drive other episodes
+#: (drlurban.agents.common.Agent.greedy). Exploring and learning stay float32.
+PLAN_PRECISION = "float64"
 
 
 @dataclass(frozen=True)
@@ -96,17 +101,18 @@ def study_choices(results: Path | None = None) -> dict[str, str | None]:
 
 def row_settings(row: Row, choice: str | None) -> tuple[dict, dict] | None:
     """The task config and agent overrides of `row`'s jobs, given its study's choice: the
-    plan's VAE, plus the chosen variant's settings. None for the motion row when its study
-    kept the paper's state (the paper-faithful SAC row is then the row to read)."""
-    latent = {"observation_config": {"vae": PLAN_VAE}} if row.algo != "ddpg" else {}
+    plan's VAE and PLAN_PRECISION, plus the chosen variant's settings. None for the motion row
+    when its study kept the paper's state (the paper-faithful SAC row is then the row to read)."""
+    latent = {"observation_config": {"vae": PLAN_VAE, "precision": PLAN_PRECISION}} if row.algo != "ddpg" else {}
+    precision = {"precision": PLAN_PRECISION}
     if row.study is None:
-        return latent, {}
+        return latent, precision
     variant = ablations.VARIANTS[choice]
     if row.variant == "motion" and variant.name == "vae_paper":
         return None
     env = dict(variant.env_config or {})
     env["observation_config"] = {**latent["observation_config"], **env.get("observation_config", {})}
-    return env, dict(variant.agent_config or {})
+    return env, {**(variant.agent_config or {}), **precision}
 
 
 def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,

@@ -7,7 +7,16 @@ instead of an image. The latent is the mean of q_phi(s|o).
 
 observation_config: {"vae": path to VAE weights (default: the shipped data/vae/vae.pt),
 "birdview": the bird-view's own settings, "motion": a list of the motion entries appended
-to the latent (default: none, the paper's state)}.
+to the latent (default: none, the paper's state), "precision": the encoder's arithmetic,
+"float32" (default, the arithmetic of every run before the setting existed) or "float64"}.
+
+Precision: a float32 convolution rounds by the CPU's instruction set (oneDNN picks its
+kernels by it), so the same bird-view gives latents that differ in their last bits on two
+kinds of CPU, and a policy near a decision boundary then drives another episode. With
+"float64" the encoder computes in float64 and casts the latent to float32 at the end: the
+same image gives the same latent on every instruction set tried, as the agents' greedy
+actions with their own `precision` setting (drlurban.agents.common.Agent.greedy;
+tests/test_greedy_precision.py).
 
 Motion (beyond the paper, whose agents see the 64-d latent only): the paper names the
 missing velocity as a cause of its agents' crashes; "motion" appends, always in this order
@@ -30,7 +39,9 @@ from drlurban.sim.scene import STEERING_RANGE
 from drlurban.task.observations import make_observation, register
 from drlurban.vae.model import DEFAULT_WEIGHTS, Encoder, load_weights, weights_digest
 
-KEYS = ("vae", "birdview", "motion")
+KEYS = ("vae", "birdview", "motion", "precision")
+#: The encoder's arithmetic, by the setting "precision".
+PRECISIONS = {"float32": torch.float32, "float64": torch.float64}
 #: The motion entries, in the order they follow the latent.
 MOTION = ("speed", "steering", "latent_change")
 SPEED_SCALE = 10.0  # [m/s]
@@ -61,7 +72,10 @@ class LatentObservation:
                 raise ValueError(f"unknown latent observation_config key {key!r}; accepted: {list(KEYS)}")
         self.motion = motion_entries(settings.get("motion", ()))
         self.birdview = make_observation("birdview", env, settings.get("birdview", {}))
-        self.encoder = Encoder(load_weights(settings.get("vae", DEFAULT_WEIGHTS)))
+        precision = settings.get("precision", "float32")
+        if precision not in PRECISIONS:
+            raise ValueError(f"latent observation_config.precision must be one of {list(PRECISIONS)}, got {precision!r}")
+        self.encoder = Encoder(load_weights(settings.get("vae", DEFAULT_WEIGHTS))).to(PRECISIONS[precision])
         self.encoder_digest = weights_digest(settings.get("vae", DEFAULT_WEIGHTS))  # recorded by a training run
         self.latent_size = size = self.encoder.mu.out_features
         size += ("speed" in self.motion) + ("steering" in self.motion) + self.latent_size * ("latent_change" in self.motion)
