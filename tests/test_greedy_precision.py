@@ -15,6 +15,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -24,6 +25,10 @@ import torch
 import drlurban  # noqa: F401  (registers the env)
 from drlurban.agents.algorithms import ALGOS, make_config
 from drlurban.agents.envs import env_factory, prepare
+from drlurban.agents.evaluation import scored_in_float64
+from drlurban.experiments.demo import replay_verdict
+
+ROOT = Path(__file__).resolve().parent.parent
 
 #: Instruction sets to play, as the libraries read them from the environment.
 INSTRUCTION_SETS = {
@@ -164,3 +169,30 @@ def test_an_unknown_precision_is_refused_with_the_accepted_ones(where, make):
     with pytest.raises(ValueError) as refusal:
         make()
     assert all(word in str(refusal.value) for word in (where, "'float16'", "float32", "float64")), refusal.value
+
+
+def write_settings(folder, agent_precision, observation="latent", encoder_precision=None):
+    folder.mkdir()
+    observation_config = {} if encoder_precision is None else {"precision": encoder_precision}
+    (folder / "config.json").write_text(json.dumps({
+        "config": {"precision": agent_precision},
+        "env_kwargs": {"observation": observation, "config": {"observation_config": observation_config}}}))
+    return folder
+
+
+def test_a_run_drives_in_float64_only_where_its_agent_and_its_encoder_do(tmp_path):
+    assert scored_in_float64(write_settings(tmp_path / "both", "float64", encoder_precision="float64"))
+    assert scored_in_float64(write_settings(tmp_path / "front", "float64", observation="front"))  # no encoder
+    assert not scored_in_float64(write_settings(tmp_path / "agent", "float64"))  # a float32 latent
+    assert not scored_in_float64(write_settings(tmp_path / "encoder", "float32", encoder_precision="float64"))
+    assert not scored_in_float64(ROOT / "data" / "results" / "sac-dense-s0")  # the shipped runs: float32
+
+
+def test_a_float64_run_that_does_not_replay_is_not_blamed_on_the_cpu(tmp_path):
+    recorded = {"length": 120, "termination": "goal", "return": 1400.0}
+    replay = ([None] * 80, {"termination": "collision"}, 700.0)  # frames (the first is the reset's), info, return
+    float64 = write_settings(tmp_path / "float64", "float64", encoder_precision="float64")
+    float32 = write_settings(tmp_path / "float32", "float32")
+    assert "the code or the files have changed" in replay_verdict(recorded, *replay, float64)
+    assert "a CPU that rounds float32 sums otherwise" in replay_verdict(recorded, *replay, float32)
+    assert "a CPU that rounds float32 sums otherwise" in replay_verdict(recorded, *replay)

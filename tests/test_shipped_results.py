@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from drlurban.agents.evaluation import evaluate
+from drlurban.agents.evaluation import evaluate, scored_in_float64
 from drlurban.task.vocabulary import TEST, episode_seed
 from arithmetic import rounds_as_the_shipped_runs, warn_other_cpu
 from drlurban.experiments.demo import replay_verdict, run_episode
@@ -56,11 +56,12 @@ def test_a_snapshot_is_an_earlier_budget_of_a_shipped_run_and_repeats_its_episod
 
 def assert_repeats(run: Path, published: pd.DataFrame, seed: int) -> pd.DataFrame:
     """Evaluating `run` again on the seeds of `published` (its first episodes) drives them:
-    the published episodes themselves on a CPU that rounds as the one that made them
-    (tests/arithmetic.py), else the same episodes twice on this CPU (with a warning)."""
+    the published episodes themselves where the run was scored in float64 or this CPU rounds
+    as the one that made them (tests/arithmetic.py), else the same episodes twice on this CPU
+    (with a warning)."""
     again = pd.DataFrame(evaluate(run, episodes=len(published), seed=seed)["per_episode"])
     assert list(again["seed"]) == list(published["seed"])
-    if rounds_as_the_shipped_runs():
+    if rounds_as_the_shipped_runs() or scored_in_float64(run):
         expected = published
     else:
         expected = pd.DataFrame(evaluate(run, episodes=len(published), seed=seed)["per_episode"])
@@ -88,8 +89,8 @@ def test_the_demo_drives_the_published_episode_of_its_seed():
     assert len(frames) - 1 == evaluated["length"] and info["checkpoint"] == evaluated["checkpoint"]
     assert total == pytest.approx(evaluated["return"], rel=1e-9)
     same = len(frames) - 1 == first["length"] and info["termination"] == first["termination"]
-    assert same or not rounds_as_the_shipped_runs()
-    verdict = replay_verdict(first, frames, info, total)
+    assert same or not (rounds_as_the_shipped_runs() or scored_in_float64(run))
+    verdict = replay_verdict(first, frames, info, total, run)
     assert verdict.startswith("the replay is the recorded episode" if same else "the replay is not the recorded episode")
     assert replay_verdict(first, frames[:10], {"termination": None}, 0.0).startswith("only the first 9 decisions")
 

@@ -105,6 +105,18 @@ def torch_threads(threads: int | None):
         torch.set_num_threads(before)
 
 
+def scored_in_float64(run) -> bool:
+    """Whether the run folder `run` drives its greedy episodes in float64: its agent's
+    `precision`, and its latent encoder's where it sees the latent, are "float64"
+    (drlurban.agents.common.Agent.greedy). Such a run's episodes replay the same on any kind
+    of CPU; a float32 run's only on a CPU that rounds as the one that scored it."""
+    settings = json.loads((Path(run) / "config.json").read_text())
+    env_kwargs = settings.get("env_kwargs") or {}
+    observation_config = (env_kwargs.get("config") or {}).get("observation_config") or {}
+    encoder = env_kwargs.get("observation") != "latent" or observation_config.get("precision") == "float64"
+    return (settings.get("config") or {}).get("precision") == "float64" and encoder
+
+
 def check_fits(agent, env: gym.Env, where: str) -> None:
     """Raises ValueError, naming both, when the agent's observation or action space is not
     the env's (an agent of another algorithm, another observation or another task)."""

@@ -85,15 +85,17 @@ def _run_episode(scenario, seed, agent_path, max_decisions):
     return frames, info, total
 
 
-def replay_verdict(recorded, frames: list, info: dict, total: float) -> str:
+def replay_verdict(recorded, frames: list, info: dict, total: float, run: Path | None = None) -> str:
     """Whether a replay (`run_episode`'s frames, last info and return) drove the recorded
-    test episode `recorded` (a row of an episodes.csv): the same length, ending and return.
+    test episode `recorded` (a row of an episodes.csv) of the run folder `run`: the same
+    length, ending and return.
 
-    On one torch thread a shipped agent repeats its test episodes exactly on a CPU that
-    rounds float32 sums as the one that scored it did. Another CPU (another vector width,
-    other BLAS kernels) rounds the encoder's and the networks' sums otherwise in their last
-    bits; the closed loop of driving grows that, and the same start can end otherwise. A
-    replay cut short (`max_decisions`) gets no verdict."""
+    On one torch thread an agent scored in float32 repeats its test episodes exactly on a CPU
+    that rounds float32 sums as the one that scored it did. Another CPU (another vector
+    width, other BLAS kernels) rounds the encoder's and the networks' sums otherwise in their
+    last bits; the closed loop of driving grows that, and the same start can end otherwise.
+    A run scored in float64 (`drlurban.agents.evaluation.scored_in_float64`) repeats them on
+    any CPU. A replay cut short (`max_decisions`) gets no verdict."""
     length = len(frames) - 1
     if not info.get("termination") and length < int(recorded["length"]):
         return f"only the first {length} decisions replayed: no verdict on the whole episode"
@@ -101,6 +103,12 @@ def replay_verdict(recorded, frames: list, info: dict, total: float) -> str:
             and abs(total - float(recorded["return"])) <= 1e-9 * max(1.0, abs(float(recorded["return"]))))
     if same:
         return "the replay is the recorded episode: the same length, return and ending"
+    from drlurban.agents.evaluation import scored_in_float64
+
+    if run is not None and scored_in_float64(run):
+        return (f"the replay is not the recorded episode ({length} decisions against {int(recorded['length'])}), "
+                f"though {Path(run).name} drives in float64, whose episodes repeat on any CPU: the code or the files "
+                "have changed since it was scored")
     return (f"the replay is not the recorded episode ({length} decisions against {int(recorded['length'])}), as on "
             "a CPU that rounds float32 sums otherwise than the one that scored the agent: the last bits of the "
             "encoder's and the networks' sums differ, and the drive grows them; the table counts the recorded episodes")

@@ -3,7 +3,8 @@
 The plan (`plan`, its rows in ROWS) retrains the paper's Table I on the paper-budget VAE:
 DDQN, TD3 and SAC on dense traffic with PLAN_SEEDS seeds each and on the empty roundabout,
 the DDPG front-view baseline there, and an extra row beyond the paper, SAC + motion, the
-state the perception study kept. What the paper leaves open is chosen on the validation
+state the perception study kept; its encoder and greedy actions in float64 (PLAN_PRECISION),
+so that its published episodes replay on any kind of CPU. What the paper leaves open is chosen on the validation
 stream by the ablation studies (`ablations.choose`), never on test episodes: DDQN's action
 set, temperature, reward scale and epsilon by the `ddqn_empty` study, SAC's temperature
 (fixed or learned) by `sac_entropy`, the motion row's state by `perception` (its temperature
