@@ -308,6 +308,26 @@ def test_collisions_are_classified_by_the_other_cars_pose():
     assert info["collision"]["relative_position"][0] > 0
 
 
+def test_a_crash_keeps_its_kind_when_the_traffic_removes_the_other_car_in_the_same_tick():
+    # The traffic's tick removes a car in a deadlock or past the despawn distance whatever
+    # happened to it; the crash is read before, in the tick of the impact.
+    env = RoundaboutTask(scenario="empty", config={"initial_speed": 5.0})
+    env.reset(seed=0)
+    blocker = stopped_car_ahead(env)
+    tick = env.traffic.tick
+
+    def tick_removing_the_blocker_once_hit(dt):
+        tick(dt)
+        if blocker.crashed and blocker in env.road.vehicles:
+            env.road.vehicles.remove(blocker)
+
+    env.traffic.tick = tick_removing_the_blocker_once_hit
+    _, _, info = hold(env, [1.0, 0.0], 10)
+    assert blocker not in env.road.vehicles
+    assert info["termination"] == "collision" and info["collision"]["kind"] == "rear_end"
+    assert 0 < info["collision"]["relative_position"][0] < 6
+
+
 def _follow_discretely(seed: int, **config) -> dict:
     env = RoundaboutTask(scenario="empty", action_type="discrete", config=config)
     env.reset(seed=seed)

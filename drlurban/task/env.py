@@ -265,6 +265,8 @@ class RoundaboutTask(gym.Env):
         self.checkpoint = 0
         self.checkpoint_steps: dict[str, int] = {}
         self.termination: str | None = None
+        #: the ego's crash as the tick of the impact saw it (`_read_crash`); None before one
+        self.crash: dict | None = None
         self.observation.reset()
         obs = self.observation.observe()
         return obs, self._info(dict.fromkeys(("r_v", "r_alpha", "r_c", "r_o", "c"), 0.0))
@@ -281,6 +283,8 @@ class RoundaboutTask(gym.Env):
             self.ego.act({"acceleration": acceleration, "steering": steering})
             self.road.act()
             self.road.step(self.dt)
+            if self.ego.crashed and self.crash is None:
+                self.crash = self._read_crash()  # before the traffic may remove the other car
             self.traffic.tick(self.dt)
             self.ticks += 1
             self.projection = self.route.project(self.ego.position, hint=self.projection.progress)
@@ -337,8 +341,14 @@ class RoundaboutTask(gym.Env):
         return None
 
     def _collision(self) -> dict | None:
-        if self.termination != "collision":
-            return None
+        return self.crash if self.termination == "collision" else None
+
+    def _read_crash(self) -> dict:
+        """The kind of the ego's crash and the other car's pose in the ego's frame, read in
+        the tick of the impact, right after the road moved: the traffic's tick that follows
+        may remove the other car (a car in a deadlock, or one past the despawn distance,
+        leaves whatever happened to it), and read later the crash would have no partner.
+        The other car is the nearest crashed one; "unknown" when there is none."""
         others = [v for v in self.road.vehicles if v is not self.ego and v.crashed]
         if not others:
             return {"kind": "unknown", "relative_position": None, "relative_heading": None}
