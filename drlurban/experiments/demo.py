@@ -85,10 +85,11 @@ def _run_episode(scenario, seed, agent_path, max_decisions):
     return frames, info, total
 
 
-def replay_verdict(recorded, frames: list, info: dict, total: float, run: Path | None = None) -> str:
+def replay_verdict(recorded, frames, info: dict, total: float, run: Path | None = None) -> str:
     """Whether a replay (`run_episode`'s frames, last info and return) drove the recorded
     test episode `recorded` (a row of an episodes.csv) of the run folder `run`: the same
-    length, ending and return.
+    length, ending and return. Only the number of `frames` is read (the first is before any
+    decision), so a replay drawn otherwise can pass `range(decisions + 1)`.
 
     On one torch thread an agent scored in float32 repeats its test episodes exactly on a CPU
     that rounds float32 sums as the one that scored it did. Another CPU (another vector
