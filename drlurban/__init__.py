@@ -1,13 +1,19 @@
 """drlurban: model-free deep RL for urban autonomous driving (Chen, Yuan, Tomizuka, 2019),
 reproduced on highway-env's roundabout.
 
-Importing the package registers the task with gymnasium as "drlurban/Roundabout-v0".
+Importing the package registers the task with gymnasium as "drlurban/Roundabout-v0". Imported
+before numpy, it first switches numpy's AVX-512 loops off, so that the simulation computes
+alike on every x86-64 CPU (drlurban.sim.numpy_loops).
 """
 
-import gymnasium as _gym
+from drlurban.sim import numpy_loops as _numpy_loops
 
-from drlurban.task import observations as _observations
-from drlurban.task.vocabulary import ENV_ID as _ENV_ID
+_numpy_loops.switch_off_avx512_loops()  # before anything below imports numpy
+
+import gymnasium as _gym  # noqa: E402
+
+from drlurban.task import observations as _observations  # noqa: E402
+from drlurban.task.vocabulary import ENV_ID as _ENV_ID  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -5,7 +5,7 @@ another, the last bits of the encoder's and the networks' sums differ, and a dri
 them. The reference trace (tests/data/agent_update_trace.json) was recorded on the CPU kind
 that made the shipped results; this CPU rounds as that one where it repeats the trace of
 the agents whose arithmetic the shipped agents use (DDQN's dense nets, SAC 2018's policy
-and critics)."""
+and critics), and numpy's AVX-512 loops compute the simulation as they did there."""
 
 from __future__ import annotations
 
@@ -35,7 +35,13 @@ def same_trace(now: dict, recorded: dict) -> bool:
 
 @cache
 def rounds_as_the_shipped_runs() -> bool:
-    """True where this CPU repeats the reference trace of DDQN and SAC 2018 bit for bit."""
+    """True where this CPU repeats the reference trace of DDQN and SAC 2018 bit for bit and
+    numpy computes the simulation as where the shipped runs were made: with its AVX-512
+    loops, which `import drlurban` before numpy now switches off (drlurban.sim.numpy_loops)."""
+    from drlurban.sim.numpy_loops import avx512_loops_active
+
+    if not avx512_loops_active():
+        return False
     script = trace_script()
     reference, _ = script.recorded_traces()
     return all(same_trace(script.trace(name, reference[name]["updates"]), reference[name]) for name in ("ddqn", "sac2018"))
@@ -43,5 +49,5 @@ def rounds_as_the_shipped_runs() -> bool:
 
 def warn_other_cpu(what: str) -> None:
     """A warning that `what` was checked on this CPU only, not against the shipped record."""
-    warnings.warn(f"{trace_script().cpu_description()} rounds float32 sums otherwise than the CPU that made the "
-                  f"shipped results: {what} checked for repetition on this CPU, not against the published episodes")
+    warnings.warn(f"{trace_script().cpu_description()} rounds float32 sums, or numpy here computes the simulation, "
+                  f"otherwise than where the shipped results were made: {what} checked for repetition on this CPU, not against the published episodes")

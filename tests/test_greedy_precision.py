@@ -196,3 +196,14 @@ def test_a_float64_run_that_does_not_replay_is_not_blamed_on_the_cpu(tmp_path):
     assert "the code or the files have changed" in replay_verdict(recorded, *replay, float64)
     assert "a CPU that rounds float32 sums otherwise" in replay_verdict(recorded, *replay, float32)
     assert "a CPU that rounds float32 sums otherwise" in replay_verdict(recorded, *replay)
+
+
+def test_a_float64_run_that_does_not_replay_under_numpys_avx512_loops_names_the_switch(tmp_path, monkeypatch):
+    from drlurban.sim import numpy_loops
+
+    recorded = {"length": 120, "termination": "goal", "return": 1400.0}
+    replay = ([None] * 80, {"termination": "collision"}, 700.0)
+    float64 = write_settings(tmp_path / "float64", "float64", encoder_precision="float64")
+    monkeypatch.setattr(numpy_loops, "avx512_loops_active", lambda: True)  # a CPU with AVX-512, numpy imported first
+    verdict = replay_verdict(recorded, *replay, float64)
+    assert "NPY_DISABLE_CPU_FEATURES='X86_V4 AVX512_ICL AVX512_SPR'" in verdict and "import drlurban before numpy" in verdict

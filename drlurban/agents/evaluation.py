@@ -108,8 +108,10 @@ def torch_threads(threads: int | None):
 def scored_in_float64(run) -> bool:
     """Whether the run folder `run` drives its greedy episodes in float64: its agent's
     `precision`, and its latent encoder's where it sees the latent, are "float64"
-    (drlurban.agents.common.Agent.greedy). Such a run's episodes replay the same on any kind
-    of CPU; a float32 run's only on a CPU that rounds as the one that scored it."""
+    (drlurban.agents.common.Agent.greedy). Such a run's episodes replay the same on any x86-64
+    CPU, with the simulation's numpy loops as `import drlurban` sets them
+    (drlurban.sim.numpy_loops); a float32 run's only on a CPU that rounds as the one that
+    scored it."""
     settings = json.loads((Path(run) / "config.json").read_text())
     env_kwargs = settings.get("env_kwargs") or {}
     observation_config = (env_kwargs.get("config") or {}).get("observation_config") or {}

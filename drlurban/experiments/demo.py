@@ -96,7 +96,9 @@ def replay_verdict(recorded, frames, info: dict, total: float, run: Path | None 
     width, other BLAS kernels) rounds the encoder's and the networks' sums otherwise in their
     last bits; the closed loop of driving grows that, and the same start can end otherwise.
     A run scored in float64 (`drlurban.agents.evaluation.scored_in_float64`) repeats them on
-    any CPU. A replay cut short (`max_decisions`) gets no verdict."""
+    any x86-64 CPU where numpy's AVX-512 loops are off, as `import drlurban` before numpy
+    leaves them (drlurban.sim.numpy_loops). A replay cut short (`max_decisions`) gets no
+    verdict."""
     length = len(frames) - 1
     if not info.get("termination") and length < int(recorded["length"]):
         return f"only the first {length} decisions replayed: no verdict on the whole episode"
@@ -105,14 +107,18 @@ def replay_verdict(recorded, frames, info: dict, total: float, run: Path | None 
     if same:
         return "the replay is the recorded episode: the same length, return and ending"
     from drlurban.agents.evaluation import scored_in_float64
+    from drlurban.sim.numpy_loops import avx512_loops_active, replay_advice
 
+    differs = f"the replay is not the recorded episode ({length} decisions against {int(recorded['length'])})"
     if run is not None and scored_in_float64(run):
-        return (f"the replay is not the recorded episode ({length} decisions against {int(recorded['length'])}), "
-                f"though {Path(run).name} drives in float64, whose episodes repeat on any CPU: the code or the files "
-                "have changed since it was scored")
-    return (f"the replay is not the recorded episode ({length} decisions against {int(recorded['length'])}), as on "
-            "a CPU that rounds float32 sums otherwise than the one that scored the agent: the last bits of the "
-            "encoder's and the networks' sums differ, and the drive grows them; the table counts the recorded episodes")
+        if avx512_loops_active():
+            return f"{differs}: {replay_advice()}"
+        return (f"{differs}, though {Path(run).name} drives in float64, whose episodes repeat on any x86-64 CPU: the "
+                "code or the files have changed since it was scored")
+    return (f"{differs}, as on a CPU that rounds float32 sums otherwise than the one that scored the agent, or with "
+            "numpy's float64 functions computed otherwise (drlurban.sim.numpy_loops): the last bits of the encoder's, "
+            "the networks' or the simulation's sums differ, and the drive grows them; the table counts the recorded "
+            "episodes")
 
 
 def save_gif(frames: list[np.ndarray], path: Path, fps: int) -> None:

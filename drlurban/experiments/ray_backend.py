@@ -16,10 +16,12 @@ folder's absolute path (the driver's `--work`, resolved on the driver).
 from __future__ import annotations
 
 import collections
+import os
 from pathlib import Path
 
 from drlurban.experiments.jobs import ATTEMPTS, Job, RunFailed, check_settings, command_line, publish, split_published, train_and_evaluate
 from drlurban.experiments.run_log import LOG_TAIL, log_path, log_tail
+from drlurban.sim.numpy_loops import VARIABLE
 
 RAY_MISSING = "the ray backend needs Ray: pip install -e '.[ray]' in the project's checkout (its pinned version)"
 
@@ -56,7 +58,11 @@ class RayRunner:
             ray.init(address="local", num_cpus=self.workers, include_dashboard=False)
         lines = Queue(actor_options={"num_cpus": 0})
         try:
-            task = ray.remote(num_cpus=1, max_retries=0)(_ray_job)  # one CPU: one torch thread; this runner retries
+            # Workers of a cluster do not inherit this process's environment: numpy's loops as here
+            # (drlurban.sim.numpy_loops), before the worker imports numpy.
+            loops = {VARIABLE: os.environ[VARIABLE]} if VARIABLE in os.environ else {}
+            task = ray.remote(num_cpus=1, max_retries=0,  # one CPU: one torch thread; this runner retries
+                              runtime_env={"env_vars": loops})(_ray_job)
             command = command_line()
             pending: dict = {}  # object ref -> (job, attempt)
             tails: dict[str, collections.deque] = collections.defaultdict(lambda: collections.deque(maxlen=LOG_TAIL))

@@ -4,7 +4,8 @@ The plan (`plan`, its rows in ROWS) retrains the paper's Table I on the paper-bu
 DDQN, TD3 and SAC on dense traffic with PLAN_SEEDS seeds each and on the empty roundabout,
 the DDPG front-view baseline there, and an extra row beyond the paper, SAC + motion, the
 state the perception study kept; its encoder and greedy actions in float64 (PLAN_PRECISION),
-so that its published episodes replay on any kind of CPU. What the paper leaves open is chosen on the validation
+so that its published episodes replay on any x86-64 CPU (with numpy's AVX-512 loops off, as
+`import drlurban` leaves them: drlurban.sim.numpy_loops). What the paper leaves open is chosen on the validation
 stream by the ablation studies (`ablations.choose`), never on test episodes: DDQN's action
 set, temperature, reward scale and epsilon by the `ddqn_empty` study, SAC's temperature
 (fixed or learned) by `sac_entropy`, the motion row's state by `perception` (its temperature
@@ -56,9 +57,10 @@ EMPTY_SEEDS = 3  # each algorithm on the empty roundabout (the paper shows curve
 PLAN_RESULTS = Path("data/retraining")  # until the retrained table replaces data/results
 FULL_STEPS = 200_000
 #: The arithmetic of the plan's encoder and greedy actions (the latent observation's and every
-#: agent's `precision`): in float64 the published episodes repeat on any kind of CPU, where
-#: float32 rounds by the instruction set and replays there drive other episodes
-#: (drlurban.agents.common.Agent.greedy). Exploring and learning stay float32.
+#: agent's `precision`): in float64 the published episodes repeat on any x86-64 CPU (the
+#: simulation's numpy loops as drlurban.sim.numpy_loops sets them), where float32 rounds by the
+#: instruction set and replays there drive other episodes (drlurban.agents.common.Agent.greedy).
+#: Exploring and learning stay float32.
 PLAN_PRECISION = "float64"
 
 
