@@ -322,7 +322,8 @@ def _findings(summary_csv: Path) -> str:
 def add_parsers(commands) -> None:
     p = commands.add_parser("ablate", help="train and evaluate the ablations, then print their summary")
     p.add_argument("--steps", type=positive_int, default=None,
-                   help=f"decisions per run (default {DEFAULT_STEPS:,}; the perception comparison {PERCEPTION_STEPS:,})")
+                   help=f"decisions per run, for every variant (default {DEFAULT_STEPS:,}; the studies their own: perception "
+                        f"and sac_entropy {PERCEPTION_STEPS:,}, ddqn_empty {DDQN_STUDY_STEPS:,})")
     p.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS, help=f"seeds per variant (default {DEFAULT_SEEDS})")
     p.add_argument("--only", default=None, help="comma-separated comparisons, variants (e.g. sac-k1) or job names")
     add_backend_arguments(p)

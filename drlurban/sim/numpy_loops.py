@@ -7,8 +7,8 @@ builds on Intel's SVML, whose results differ from the C library's in their last 
 other x86-64 CPUs numpy calls the C library. A drive grows such a difference, and the same
 seed then drives another episode: the route follower, which uses no network at all, reached
 the goal on 9 of the 20 dense seeds of scripts/checkpoint_returns.py on the CPU with
-AVX-512 that first ran it (data/checkpoint_returns.json), and on 8 of them on one without,
-with the same code and packages.
+AVX-512 that first ran it (data/checkpoint_returns.json as first written), and on 8 of
+them on one without, with the same code and packages.
 
 numpy picks its loops once, when it is imported, and leaves out those named in the
 environment variable NPY_DISABLE_CPU_FEATURES. `import drlurban` before numpy sets it to
