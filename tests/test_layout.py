@@ -78,10 +78,13 @@ def test_imports_point_down_the_pipeline():
     assert upward == []
 
 
-def test_the_package_root_imports_only_the_task_registry():
-    """drlurban/__init__.py registers the env and names the observation types by entry
-    point; importing the package must not pull in the later stages (torch, the agents)."""
-    assert graph()["drlurban"] <= {"drlurban.task", "drlurban.task.observations", "drlurban.task.vocabulary"}
+def test_the_package_root_imports_only_the_task_registry_and_numpys_switch():
+    """drlurban/__init__.py switches numpy's AVX-512 loops off before anything imports numpy
+    (drlurban.sim.numpy_loops, which imports nothing but os and sys), registers the env and
+    names the observation types by entry point; importing the package must not pull in the
+    later stages (torch, the agents)."""
+    assert graph()["drlurban"] <= {"drlurban.sim", "drlurban.sim.numpy_loops", "drlurban.task",
+                                   "drlurban.task.observations", "drlurban.task.vocabulary"}
 
 
 def test_no_import_cycle():
