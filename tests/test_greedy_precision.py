@@ -6,7 +6,8 @@ kinds of CPU: oneDNN and MKL take the instruction set they may use from the envi
 (ONEDNN_MAX_CPU_ISA, MKL_ENABLE_INSTRUCTIONS), torch's own kernels from ATEN_CPU_CAPABILITY.
 Each child process below drives every agent greedily under one of them; in float64 they all
 drive the same episode to the last bit. Exploring and learning stay float32 whatever the
-setting, so a run's learning is the same with either.
+setting, so a run's learning is the same with either. (The simulation's own float64 functions
+come from numpy, whose CPU-dependent loops drlurban switches off: tests/test_numpy_loops.py.)
 """
 
 from __future__ import annotations

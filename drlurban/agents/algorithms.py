@@ -10,12 +10,12 @@ import dataclasses
 from typing import Callable
 
 from drlurban.agents import agent_file
-from drlurban.agents.common import GREEDY_DTYPES
 from drlurban.agents.ddpg import DDPG
 from drlurban.agents.ddqn import DDQN
 from drlurban.agents.sac2019 import sac_agent
 from drlurban.agents.td3 import TD3
 from drlurban.sim.checks import Rule, choice, flag, integer, number, optional, sequence
+from drlurban.vae.model import PRECISIONS
 
 ALGOS: dict[str, Callable] = {"ddqn": DDQN, "td3": TD3, "sac": sac_agent, "ddpg": DDPG}  # sac_agent: SAC or SAC2019 by variant
 
@@ -35,7 +35,7 @@ CONFIG_RULES: dict[str, Rule] = {
     "learning_starts": integer(0),
     "hidden_sizes": _LAYERS,
     "learning_rate": _RATE,
-    "precision": choice(tuple(GREEDY_DTYPES)),
+    "precision": choice(tuple(PRECISIONS)),
     # DDQN
     "target_update_interval": integer(1),
     "ddqn.exploration": choice(("q_weighted", "uniform")),

@@ -19,6 +19,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from drlurban.vae.model import PRECISIONS
+
 
 def mlp(sizes: Sequence[int], activation: Callable[[], nn.Module] = nn.ReLU) -> nn.Sequential:
     """Dense layers `sizes[0] -> sizes[1] -> ... -> sizes[-1]`, `activation` between them and
@@ -101,10 +103,6 @@ def check_unit_box(action_space) -> None:
         raise ValueError(f"expected an action space of [-1, 1]^n, got low={low} high={high}")
 
 
-#: The arithmetic of greedy actions, by the agents' setting `precision` (`Agent.greedy`).
-GREEDY_DTYPES = {"float32": torch.float32, "float64": torch.float64}
-
-
 class Agent:
     """What the training loop, `load()` and `evaluate()` need from an agent.
 
@@ -130,7 +128,7 @@ class Agent:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.n_updates = 0
-        self.greedy_dtype = GREEDY_DTYPES[getattr(self.config, "precision", "float32")]
+        self.greedy_dtype = PRECISIONS[getattr(self.config, "precision", "float32")]
         self._greedy_copies: dict[int, tuple[tuple, nn.Module]] = {}
         self.nets = nn.ModuleDict()
         self.optimizers: dict[str, torch.optim.Optimizer] = {}

@@ -107,12 +107,12 @@ def replay_verdict(recorded, frames, info: dict, total: float, run: Path | None 
     if same:
         return "the replay is the recorded episode: the same length, return and ending"
     from drlurban.agents.evaluation import scored_in_float64
-    from drlurban.sim.numpy_loops import avx512_loops_active, replay_advice
+    from drlurban.sim.numpy_loops import REPLAY_ADVICE, avx512_loops_active
 
     differs = f"the replay is not the recorded episode ({length} decisions against {int(recorded['length'])})"
     if run is not None and scored_in_float64(run):
         if avx512_loops_active():
-            return f"{differs}: {replay_advice()}"
+            return f"{differs}: {REPLAY_ADVICE}"
         return (f"{differs}, though {Path(run).name} drives in float64, whose episodes repeat on any x86-64 CPU: the "
                 "code or the files have changed since it was scored")
     return (f"{differs}, as on a CPU that rounds float32 sums otherwise than the one that scored the agent, or with "

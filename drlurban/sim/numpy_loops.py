@@ -27,15 +27,16 @@ import sys
 #: numpy 2.4's names of its AVX-512 loop families (its `__cpu_dispatch__` on x86-64)
 AVX512_LOOPS = "X86_V4 AVX512_ICL AVX512_SPR"
 VARIABLE = "NPY_DISABLE_CPU_FEATURES"
+#: What to do where numpy's AVX-512 loops are on, for a replay of a run scored without them.
+REPLAY_ADVICE = (f"numpy computes the simulation's float64 functions with its AVX-512 loops in this process (it was "
+                 f"imported before drlurban): start Python with {VARIABLE}='{AVX512_LOOPS}', or import drlurban before numpy")
 
 
-def switch_off_avx512_loops() -> bool:
+def switch_off_avx512_loops() -> None:
     """Names numpy's AVX-512 loops in NPY_DISABLE_CPU_FEATURES for this process and its
-    children, when numpy is not imported yet and the variable is not set; whether it did."""
-    if "numpy" in sys.modules or VARIABLE in os.environ:
-        return False
-    os.environ[VARIABLE] = AVX512_LOOPS
-    return True
+    children, when numpy is not imported yet and the variable is not set."""
+    if "numpy" not in sys.modules and VARIABLE not in os.environ:
+        os.environ[VARIABLE] = AVX512_LOOPS
 
 
 def avx512_loops_active() -> bool:
@@ -45,8 +46,3 @@ def avx512_loops_active() -> bool:
 
     return any(__cpu_features__.get(name, False) for name in AVX512_LOOPS.split())
 
-
-def replay_advice() -> str:
-    """What to do where numpy's AVX-512 loops are on, for a replay of a run scored without."""
-    return (f"numpy computes the simulation's float64 functions with its AVX-512 loops in this process (it was imported "
-            f"before drlurban): start Python with {VARIABLE}='{AVX512_LOOPS}', or import drlurban before numpy")

@@ -37,11 +37,9 @@ from gymnasium import spaces
 from drlurban.sim.checks import Rule
 from drlurban.sim.scene import STEERING_RANGE
 from drlurban.task.observations import make_observation, register
-from drlurban.vae.model import DEFAULT_WEIGHTS, Encoder, load_weights, weights_digest
+from drlurban.vae.model import DEFAULT_WEIGHTS, PRECISIONS, Encoder, load_weights, weights_digest
 
 KEYS = ("vae", "birdview", "motion", "precision")
-#: The encoder's arithmetic, by the setting "precision".
-PRECISIONS = {"float32": torch.float32, "float64": torch.float64}
 #: The motion entries, in the order they follow the latent.
 MOTION = ("speed", "steering", "latent_change")
 SPEED_SCALE = 10.0  # [m/s]

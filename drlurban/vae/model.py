@@ -36,6 +36,10 @@ from torch import nn
 from torch.nn import functional as F
 
 LATENT_SIZE = 64
+#: The arithmetic of what drives a greedy episode, by the setting "precision": the latent
+#: observation's encoder (drlurban.vae.latent) and the agents' greedy actions
+#: (drlurban.agents.common.Agent.greedy).
+PRECISIONS = {"float32": torch.float32, "float64": torch.float64}
 IMAGE_SIZE = 64
 CHANNELS = (32, 64, 128, 256)
 OBJECT_WEIGHT = 5.0
