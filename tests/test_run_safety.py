@@ -257,3 +257,68 @@ def test_a_latent_run_records_its_encoder_and_refuses_another_one(tmp_path):
     with pytest.raises(ValueError, match=r"resumed\).*SHA-256"):
         latent_run(tmp_path, vae, 40, resume=True)
     assert json.loads((run / "config.json").read_text())["encoder_sha256"] == recorded  # the record is kept
+
+
+def recorded_run(tmp_path: Path, env_kwargs: dict, digest: str | None = None) -> Path:
+    """A run folder whose config.json records `env_kwargs` (and `digest`, if given)."""
+    run = tmp_path / "run"
+    run.mkdir()
+    settings = {"env": "drlurban/Roundabout-v0", "env_kwargs": env_kwargs}
+    if digest is not None:
+        settings["encoder_sha256"] = digest
+    (run / "config.json").write_text(json.dumps(settings))
+    return run
+
+
+LATENT = {"scenario": "dense", "observation": "latent", "action_type": "continuous"}
+
+
+def test_a_run_that_named_no_vae_is_given_its_own_encoder_whatever_the_default_is_now(tmp_path, monkeypatch):
+    """A replay (evaluate, demo, the notebooks' `recorded_env`) gives a run's agent the latent
+    it learned from: a run that recorded neither its VAE nor the VAE's digest (every shipped
+    run of data/results) learned on data/vae/vae.pt; one that recorded only the digest, on the
+    shipped VAE with that digest; a named VAE stays named. Changing the default VAE changes
+    none of them."""
+    import drlurban.vae.latent as latent
+    from drlurban.agents import recorded_env
+    from drlurban.agents.envs import encoder_digest, recorded_env_kwargs
+    from drlurban.vae.model import CPU_BUDGET_WEIGHTS, PAPER_BUDGET_WEIGHTS, resolve_weights, weights_digest
+
+    monkeypatch.setattr(latent, "DEFAULT_WEIGHTS", resolve_weights(PAPER_BUDGET_WEIGHTS))  # a later default
+    unrecorded = recorded_run(tmp_path, LATENT)
+    assert encoder_digest(recorded_env(unrecorded)) == weights_digest(CPU_BUDGET_WEIGHTS)
+    assert encoder_digest(gym_make_default()) == weights_digest(PAPER_BUDGET_WEIGHTS)  # what the run would have been fed
+
+    paper = weights_digest(PAPER_BUDGET_WEIGHTS)
+    monkeypatch.setattr(latent, "DEFAULT_WEIGHTS", CPU_BUDGET_WEIGHTS)
+    by_digest = recorded_env_kwargs({"env_kwargs": LATENT, "encoder_sha256": paper})
+    assert by_digest["config"]["observation_config"]["vae"] == PAPER_BUDGET_WEIGHTS
+
+    named = {**LATENT, "config": {"frame_skip": 4, "observation_config": {"vae": "data/vae-velocity-paper/vae.pt", "precision": "float64"}}}
+    assert recorded_env_kwargs({"env_kwargs": named}) == named
+    assert recorded_env_kwargs({"env_kwargs": {**LATENT, "observation": "front"}}) == {**LATENT, "observation": "front"}
+    with pytest.raises(ValueError, match="SHA-256 0123456789ab.*none of the shipped VAEs"):
+        recorded_env_kwargs({"env_kwargs": LATENT, "encoder_sha256": "0123456789ab" * 5})
+
+
+def gym_make_default():
+    import gymnasium as gym
+
+    return gym.make("drlurban/Roundabout-v0", **LATENT)
+
+
+def test_recorded_env_takes_overrides_on_top_and_refuses_another_encoder(tmp_path):
+    """`recorded_env(run, scenario=..., config=...)`: the recorded env with the overrides on top
+    (a config merged into the recorded one, so the recorded VAE and motion inputs stay); an
+    env whose encoder is not the one the run recorded is refused."""
+    from drlurban.agents import recorded_env
+    from drlurban.agents.envs import encoder_digest
+    from drlurban.vae.model import CPU_BUDGET_WEIGHTS, PAPER_BUDGET_WEIGHTS, weights_digest
+
+    paper = {**LATENT, "config": {"observation_config": {"vae": PAPER_BUDGET_WEIGHTS, "motion": ["speed"]}}}
+    run = recorded_run(tmp_path, paper, weights_digest(PAPER_BUDGET_WEIGHTS))
+    env = recorded_env(run / "model.pt", scenario="empty", config={"frame_skip": 2})
+    assert env.unwrapped.config["scenario"] == "empty" and env.unwrapped.config["frame_skip"] == 2
+    assert encoder_digest(env) == weights_digest(PAPER_BUDGET_WEIGHTS) and env.observation_space.shape == (65,)
+    with pytest.raises(ValueError, match="observation_config.vae"):
+        recorded_env(run, config={"observation_config": {"vae": str(CPU_BUDGET_WEIGHTS)}})

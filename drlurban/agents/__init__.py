@@ -7,7 +7,7 @@
 * `ddpg.DDPG`  - the front-view-image DDPG baseline (Lillicrap et al.'s pixel settings)
 
 `train()` runs any of them on a gymnasium env, `evaluate()` measures a saved agent,
-`load()` reads one back; `cli` holds the `train` / `evaluate` command-line parsers.
+`load()` reads one back, `recorded_env()` makes the env a saved run's agent learned in; `cli` holds the `train` / `evaluate` command-line parsers.
 """
 
 from drlurban.agents.buffer import ReplayBuffer
@@ -15,6 +15,7 @@ from drlurban.agents.ddpg import DDPG, DDPGConfig
 from drlurban.agents.ddqn import DDQN, DDQNConfig
 from drlurban.agents.algorithms import ALGOS, make_config
 from drlurban.agents.algorithms import load
+from drlurban.agents.envs import recorded_env
 from drlurban.agents.evaluation import CHECKPOINT_NAMES, evaluate, run_episodes, summarize
 from drlurban.agents.loop import train
 from drlurban.agents.sac import SAC, SACConfig
@@ -23,5 +24,5 @@ from drlurban.agents.td3 import TD3, TD3Config
 
 __all__ = [
     "ALGOS", "CHECKPOINT_NAMES", "DDPG", "DDPGConfig", "DDQN", "DDQNConfig", "ReplayBuffer", "SAC", "SAC2019", "SACConfig",
-    "TD3", "TD3Config", "evaluate", "load", "make_config", "run_episodes", "summarize", "train",
+    "TD3", "TD3Config", "evaluate", "load", "make_config", "recorded_env", "run_episodes", "summarize", "train",
 ]

@@ -150,6 +150,7 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
 
 def run_evaluate(args: argparse.Namespace) -> dict:
     from drlurban.agents.algorithms import load
+    from drlurban.agents.envs import recorded_env_kwargs
     from drlurban.agents.evaluation import evaluate
 
     agent_path = Path(args.agent)
@@ -157,7 +158,8 @@ def run_evaluate(args: argparse.Namespace) -> dict:
         raise FileNotFoundError(f"agent {args.agent!r}: no run directory or model.pt there")
     run_dir = agent_path if agent_path.is_dir() else agent_path.parent
     settings_path = run_dir / "config.json"
-    env_kwargs = dict(json.loads(settings_path.read_text()).get("env_kwargs", {})) if settings_path.exists() else {}
+    # the recorded env, its VAE named (the run's agent reads only the latent it learned from)
+    env_kwargs = recorded_env_kwargs(json.loads(settings_path.read_text())) if settings_path.exists() else {}
     if not env_kwargs:
         algo = load(agent_path).name
         env_kwargs = env_kwargs_for(algo, args.scenario or "dense", args.observation)

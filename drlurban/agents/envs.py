@@ -1,9 +1,12 @@
 """The env an agent trains and is scored on: made from a gymnasium id or a function, with
 bounded continuous actions rescaled to [-1, 1]^n, the uniformly random action of the first
-`learning_starts` decisions, and the identity of the encoder behind a latent observation."""
+`learning_starts` decisions, the identity of the encoder behind a latent observation, and the
+env a saved run's agent learned in (`recorded_env`)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Callable
 
 import gymnasium as gym
@@ -67,6 +70,53 @@ def check_encoder(recorded: str | None, env: gym.Env, where: str) -> None:
         raise ValueError(f"the agent in {where} learned from the latent of the VAE weights with SHA-256 {recorded[:12]}..., "
                          f"but this env's encoder has {have[:12]}...: name the weights it was trained with in "
                          "observation_config.vae (the run's config.json records its env settings)")
+
+
+def recorded_env_kwargs(settings: dict) -> dict:
+    """The env keywords a run's settings (its config.json) record, with the VAE behind a latent
+    observation named where the run named none: the shipped weights (data/vae*/vae.pt) whose
+    SHA-256 the run recorded (`encoder_sha256`), or, for a run that recorded neither,
+    data/vae/vae.pt (`CPU_BUDGET_WEIGHTS`), the default VAE when runs recorded neither. So a run's
+    agent is given the latent it learned from whatever the default VAE is now. Raises
+    ValueError for a recorded digest that no shipped VAE has (name its weights in
+    observation_config.vae)."""
+    from drlurban.vae.model import CPU_BUDGET_WEIGHTS, SHIPPED_WEIGHTS, resolve_weights, weights_digest
+
+    kwargs = json.loads(json.dumps(settings.get("env_kwargs") or {}))  # a deep copy
+    config = kwargs.get("config") or {}
+    if (kwargs.get("observation") or config.get("observation")) != "latent" or "vae" in (config.get("observation_config") or {}):
+        return kwargs
+    recorded = settings.get("encoder_sha256")
+    if recorded is None:
+        vae = str(CPU_BUDGET_WEIGHTS)
+    else:
+        found = [w for w in SHIPPED_WEIGHTS if resolve_weights(w).is_file() and weights_digest(w) == recorded]
+        if not found:
+            raise ValueError(f"the run learned from the latent of VAE weights with SHA-256 {recorded[:12]}..., which none of "
+                             f"the shipped VAEs {list(SHIPPED_WEIGHTS)} has: name its weights in observation_config.vae")
+        vae = found[0]
+    kwargs["config"] = {**config, "observation_config": {**(config.get("observation_config") or {}), "vae": vae}}
+    return kwargs
+
+
+def recorded_env(run: str | Path, **overrides) -> gym.Env:
+    """The env a run's agent learned in: the env id and keywords of its config.json
+    (`recorded_env_kwargs`: its VAE, the encoder's precision, the motion inputs, ...), with
+    `overrides` on top (e.g. scenario="empty", render_mode="rgb_array"; a "config" mapping is
+    merged into the recorded one), and its encoder checked against the one the run recorded.
+    `run`: a run folder, or a model.pt in one. Use it to replay a saved agent: an env made
+    with the defaults may feed it another encoder's latent, without a word."""
+    folder = Path(run)
+    folder = folder if folder.is_dir() else folder.parent
+    settings = json.loads((folder / "config.json").read_text())
+    kwargs = recorded_env_kwargs(settings)
+    extra = dict(overrides)
+    if "config" in extra:
+        kwargs["config"] = {**(kwargs.get("config") or {}), **extra.pop("config")}
+    kwargs.update(extra)
+    env = gym.make(settings["env"], **kwargs)
+    check_encoder(settings.get("encoder_sha256"), env, str(folder))
+    return env
 
 
 def random_action(space, rng: np.random.Generator):

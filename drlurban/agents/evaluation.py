@@ -23,7 +23,7 @@ import torch
 
 from drlurban.agents import run_folder
 from drlurban.agents.algorithms import load
-from drlurban.agents.envs import EnvSpec, check_encoder, env_factory, prepare
+from drlurban.agents.envs import EnvSpec, check_encoder, env_factory, prepare, recorded_env_kwargs
 from drlurban.sim.checks import integer
 from drlurban.task.vocabulary import CHECKPOINTS, EVALUATION_DURING_TRAINING, TEST, episode_seed
 
@@ -134,9 +134,10 @@ def evaluate(agent_path, env: EnvSpec | None = None, episodes: int = 50, seed: i
              device: str = "cpu", threads: int | None = 1) -> dict:
     """Evaluates a saved agent (a model.pt or a run directory) on `episodes` episodes of
     `stream` from base seed `seed` and returns `summarize()`'s dict plus `per_episode`.
-    `env` defaults to the env id and kwargs recorded in the run's config.json (`env_kwargs`
-    update those). With `csv_path`, one row an episode is written there. `threads`: torch
-    threads during the evaluation (default 1; None: the caller's setting)."""
+    `env` defaults to the env id and kwargs recorded in the run's config.json, its VAE named
+    (drlurban.agents.envs.recorded_env_kwargs; `env_kwargs` update those). With `csv_path`,
+    one row an episode is written there. `threads`: torch threads during the evaluation
+    (default 1; None: the caller's setting)."""
     POSITIVE.check("episodes", episodes)
     with torch_threads(threads):
         return _evaluate(Path(agent_path), env, episodes, seed, stream, env_kwargs, csv_path, deterministic, device)
@@ -149,7 +150,7 @@ def _evaluate(agent_path: Path, env, episodes, seed, stream, env_kwargs, csv_pat
     if env is None:
         if settings is None:
             raise ValueError(f"no env given and no config.json next to the agent {agent_path}")
-        env, env_kwargs = settings["env"], {**settings.get("env_kwargs", {}), **(env_kwargs or {})}
+        env, env_kwargs = settings["env"], {**recorded_env_kwargs(settings), **(env_kwargs or {})}
     eval_env = prepare(env_factory(env, env_kwargs)())
     try:
         check_fits(agent, eval_env, str(agent_path))

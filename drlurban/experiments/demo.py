@@ -58,12 +58,12 @@ def _run_episode(scenario, seed, agent_path, max_decisions):
     kwargs = {"scenario": scenario, "render_mode": "rgb_array"}
     if agent_path is not None:
         from drlurban.agents.algorithms import load
-        from drlurban.agents.envs import check_encoder
+        from drlurban.agents.envs import check_encoder, recorded_env_kwargs
 
         agent = load(agent_path)
         folder = agent_path if agent_path.is_dir() else agent_path.parent
         settings = json.loads((folder / "config.json").read_text())
-        kwargs.update({k: v for k, v in settings["env_kwargs"].items() if k != "scenario"})
+        kwargs.update({k: v for k, v in recorded_env_kwargs(settings).items() if k != "scenario"})
         env = gym.make("drlurban/Roundabout-v0", **kwargs)
         check_encoder(settings.get("encoder_sha256"), env, str(agent_path))
         obs, _ = env.reset(seed=seed)

@@ -43,12 +43,18 @@ PRECISIONS = {"float32": torch.float32, "float64": torch.float64}
 IMAGE_SIZE = 64
 CHANNELS = (32, 64, 128, 256)
 OBJECT_WEIGHT = 5.0
-#: The shipped weights (trained by `python -m drlurban train-vae`; see data/vae/README.md).
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "data" / "vae" / "vae.pt"
+#: The CPU-budget VAE (8 epochs at lr 1e-3; data/vae/README.md): the encoder of every run that
+#: recorded neither its VAE nor the VAE's SHA-256 (drlurban.agents.envs.recorded_env_kwargs).
+CPU_BUDGET_WEIGHTS = Path(__file__).resolve().parents[2] / "data" / "vae" / "vae.pt"
+#: The weights of a latent observation that names none (trained by `python -m drlurban
+#: train-vae`; see data/vae/README.md).
+DEFAULT_WEIGHTS = CPU_BUDGET_WEIGHTS
 #: The paper-budget VAEs (100 epochs at lr 1e-4; data/vae/README.md), relative to the
 #: project's root (`resolve_weights`): of the paper's bird-view, and of the speed-stretched one.
 PAPER_BUDGET_WEIGHTS = "data/vae-paper/vae.pt"
 PAPER_BUDGET_VELOCITY_WEIGHTS = "data/vae-velocity-paper/vae.pt"
+#: Every VAE shipped in data/, relative to the project's root.
+SHIPPED_WEIGHTS = ("data/vae/vae.pt", PAPER_BUDGET_WEIGHTS, "data/vae-velocity/vae.pt", PAPER_BUDGET_VELOCITY_WEIGHTS)
 
 
 class ConvEncoder(nn.Module):
@@ -188,7 +194,7 @@ def save_weights(vae: VAE, path: Path, metadata: dict | None = None) -> None:
         path.with_suffix(".json").write_text(json.dumps(metadata, indent=2) + "\n")
 
 
-PROJECT_ROOT = DEFAULT_WEIGHTS.parents[2]
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 
 def resolve_weights(path: Path | str) -> Path:
