@@ -30,7 +30,8 @@ def test_a_shipped_run_is_complete_and_its_summary_counts_its_episodes(run):
     assert {"config.json", "episodes.csv", "model.pt", "progress.csv", "summary.json"} <= {p.name for p in run.iterdir()}
     summary = json.loads((run / "summary.json").read_text())
     job = summary["job"]
-    assert run.name == f"{job['algo']}-{job['scenario']}-s{job['seed']}"
+    variant = f"-{job['variant']}" if job.get("variant") else ""  # the plan's motion row: sac-dense-motion-s0
+    assert run.name == f"{job['algo']}-{job['scenario']}{variant}-s{job['seed']}"
     episodes = pd.read_csv(run / "episodes.csv")
     assert len(episodes) == summary["episodes"] == job["episodes"]
     for k, name in enumerate(CHECKPOINTS, start=1):
