@@ -340,6 +340,9 @@ def add_parsers(commands) -> None:
     add_backend_arguments(p)
     p.add_argument("--results", type=Path, default=RESULTS, help=f"default {RESULTS}")
     p.add_argument("--work", type=Path, default=Path("runs/ablations"), help="runs in progress (default runs/ablations)")
+    p.add_argument("--status", action="store_true",
+                   help="train nothing: print each run's state (published, in progress, not started), the training "
+                        "hours so far and an estimate of those to go")
     p.set_defaults(func=_ablate)
 
     p = commands.add_parser("ablation-table", help="summarise finished ablation runs (writes summary.csv/.md)")
@@ -348,11 +351,16 @@ def add_parsers(commands) -> None:
 
 
 def _ablate(args) -> int:
-    runner = make_runner(args.backend, args.workers, args.address)
     try:
         jobs = plan(args.steps, args.seeds, args.only)
     except ValueError as error:
         raise SystemExit(str(error)) from error
+    if args.status:
+        from drlurban.experiments.sweep_status import format_status, sweep_status
+
+        print(format_status(*sweep_status(jobs, args.results, args.work, workers=args.workers)))
+        return 0
+    runner = make_runner(args.backend, args.workers, args.address)
     missing = missing_inputs(jobs)
     if missing:
         raise SystemExit(f"missing {missing}: the velocity and perception variants need their own VAEs; make them with "

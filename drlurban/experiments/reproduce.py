@@ -193,6 +193,9 @@ def add_parsers(commands) -> None:
                         "their unfinished runs are run first")
     p.add_argument("--no-studies", action="store_true",
                    help="refuse the rows whose study is unfinished instead of running the study first")
+    p.add_argument("--status", action="store_true",
+                   help="train nothing: print each job's state (published, in progress, not started, waiting for its "
+                        "study), the training hours so far and an estimate of those to go")
     p.set_defaults(func=_reproduce)
 
     p = commands.add_parser("table", help="print the success-rate table from finished results")
@@ -204,6 +207,8 @@ def add_parsers(commands) -> None:
 
 
 def _reproduce(args) -> int:
+    if args.status:
+        return _status(args)
     runner = make_runner(args.backend, args.workers, args.address)
     try:
         try:
@@ -231,6 +236,31 @@ def _reproduce(args) -> int:
     failed = [name for name, outcome in outcomes.items() if isinstance(outcome, Exception)]
     _print_table(results, "dense")
     return 1 if failed else 0
+
+
+def _status(args) -> int:
+    """`reproduce --status`: where the plan stands (drlurban.experiments.sweep_status); the rows
+    of an unfinished study listed as waiting for it. Trains nothing."""
+    from drlurban.experiments.sweep_status import format_status, sweep_status
+
+    choices, waiting = _choices(args), {}
+    try:
+        try:
+            jobs = plan(quick=args.quick, seeds=args.seeds, only=args.only, choices=choices)
+        except StudyUnfinished as unfinished:  # its rows' names do not depend on the choice: list them
+            stand_in = {s: ablations.COMPARISONS[s][1][-1 if s == "perception" else 0] for s in unfinished.studies}
+            jobs = plan(quick=args.quick, seeds=args.seeds, only=args.only, choices={**choices, **stand_in})
+            pending = {(r.algo, r.variant): r.study for r in ROWS if r.study in unfinished.studies}
+            waiting = {job.name: pending[(job.algo, job.variant)] for job in jobs if (job.algo, job.variant) in pending}
+    except ValueError as error:  # an --only that matches nothing
+        raise SystemExit(str(error)) from error
+    if args.steps is not None:
+        jobs = [replace(job, steps=args.steps) for job in jobs]
+    results = args.results or (Path("runs/quick-results") if args.quick else PLAN_RESULTS)
+    work = args.work / ("quick" if args.quick else "full")
+    reference = () if args.quick else (args.ablations, Path("data/results"))
+    print(format_status(*sweep_status(jobs, results, work, reference, workers=args.workers, waiting=waiting)))
+    return 0
 
 
 def _choices(args) -> dict[str, str | None]:

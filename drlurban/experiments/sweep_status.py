@@ -1,0 +1,129 @@
+"""Where a sweep stands, without training anything: `python -m drlurban reproduce --status` and
+`python -m drlurban ablate --status`.
+
+For each job of the sweep: published (its summary under the results folder, at the job's
+budget and stream), in progress (the decision of its run folder's committed checkpoint under
+the work folder, from which a restarted sweep resumes) or not started; and the hours of
+training it has taken (the last `wall_time` of its progress.csv: the evaluations during
+training included, the scoring after it not). From the published runs, the pace of a decision
+for each algorithm, scenario and budget (their training seconds over their decisions), and
+from that the training still to go: each unfinished job's remaining decisions at the pace of
+its algorithm, scenario and budget. `reference` adds finished runs measured elsewhere (the plan
+takes the studies' runs of data/ablations, then the shipped runs of data/results, while it has
+none of its own). An estimate only: the pace depends on the machine and on what else it runs,
+and the scoring after each training (the selection's validation episodes and the test
+episodes) comes on top. A row of the plan whose study has not chosen its settings yet is
+listed as waiting for the study.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from drlurban.agents.run_folder import committed_step
+from drlurban.experiments.jobs import Job, published
+
+
+def _training_seconds(progress_csv: Path) -> tuple[int, float] | None:
+    """(decisions, seconds) of a run's learning curve at its last row, or None without one."""
+    if not progress_csv.is_file():
+        return None
+    curve = pd.read_csv(progress_csv, usecols=["step", "wall_time"])
+    if curve.empty:
+        return None
+    return int(curve["step"].iloc[-1]), float(curve["wall_time"].iloc[-1])
+
+
+def job_status(jobs: list[Job], results: Path, work: Path, waiting: dict[str, str] | None = None) -> pd.DataFrame:
+    """A row a job: name, algo, scenario, state ("published", "in progress", "not started", or
+    "waits for <study>" for a job named in `waiting`, name -> study, that has not started),
+    decisions (trained so far: the budget once published, the committed checkpoint's
+    decision in progress), steps (the budget) and train_hours (None where not started)."""
+    rows = []
+    for job in jobs:
+        state, decisions, seconds = "not started", 0, None
+        if job.name in (waiting or {}):
+            state = f"waits for {waiting[job.name]}"
+        if published(job, results) is not None:
+            state, decisions = "published", job.steps
+            measured = _training_seconds(Path(results) / job.name / "progress.csv")
+            seconds = measured[1] if measured else None
+        else:
+            run_dir = Path(work) / job.name
+            step = committed_step(run_dir) if run_dir.is_dir() else 0
+            if step:
+                state, decisions = "in progress", step
+                measured = _training_seconds(run_dir / "progress.csv")
+                seconds = measured[1] if measured and measured[0] <= step else None
+        rows.append({"name": job.name, "algo": job.algo, "scenario": job.scenario, "state": state,
+                     "decisions": decisions, "steps": job.steps,
+                     "train_hours": None if seconds is None else seconds / 3600})
+    return pd.DataFrame(rows, columns=["name", "algo", "scenario", "state", "decisions", "steps", "train_hours"])
+
+
+def pace(results_folders: list[Path]) -> dict[tuple[str, str, int], tuple[float, int]]:
+    """(seconds of training a decision, runs measured) by (algo, scenario, budget in decisions),
+    over the finished runs (a summary.json and a progress.csv) under `results_folders`."""
+    seconds, decisions, runs = {}, {}, {}
+    for folder in results_folders:
+        for summary_path in sorted(Path(folder).glob("*/summary.json")):
+            job = json.loads(summary_path.read_text()).get("job") or {}
+            measured = _training_seconds(summary_path.parent / "progress.csv")
+            if not measured or not job.get("algo") or measured[0] <= 0:
+                continue
+            key = (job["algo"], job["scenario"], int(job["steps"]))
+            seconds[key] = seconds.get(key, 0.0) + measured[1]
+            decisions[key] = decisions.get(key, 0) + measured[0]
+            runs[key] = runs.get(key, 0) + 1
+    return {key: (seconds[key] / decisions[key], runs[key]) for key in seconds}
+
+
+def sweep_status(jobs: list[Job], results: Path, work: Path, reference: tuple[Path, ...] = (),
+                 workers: int = 2, waiting: dict[str, str] | None = None) -> tuple[pd.DataFrame, list[str]]:
+    """`job_status`'s table with `hours_to_go` (training only, at the `pace` of the sweep's own
+    published runs, else of the first of the `reference` folders with runs of the same
+    algorithm, scenario and budget;
+    None where neither has one), and the summary lines `format_status` prints (the wall-clock
+    to go with `workers` runs at a time)."""
+    table = job_status(jobs, results, work, waiting)
+    rates = {}
+    for folder in (results, *reference):  # the first folder with runs of a group measures it
+        for key, (rate, n) in pace([Path(folder)]).items():
+            rates.setdefault(key, (rate, n, str(folder)))
+    table["hours_to_go"] = [(row.steps - row.decisions) * rates[key][0] / 3600 if key in rates else None
+                            for row, key in ((r, (r.algo, r.scenario, r.steps)) for r in table.itertuples())]
+    counts = table["state"].value_counts()
+    lines = [f"{counts.get('published', 0)} of {len(table)} jobs published, {counts.get('in progress', 0)} in progress, "
+             f"{counts.get('not started', 0)} not started"
+             + "".join(f", {n} {state}" for state, n in counts.items() if state.startswith("waits for")),
+             f"training so far: {table['train_hours'].sum():.1f} core-hours (the published jobs "
+             f"{table.loc[table.state == 'published', 'train_hours'].sum():.1f})"]
+    unfinished = table[table.state != "published"]
+    if len(unfinished):
+        to_go = unfinished["hours_to_go"].sum()
+        lines.append(f"training to go: about {to_go:.1f} core-hours (about {to_go / workers:.1f} hours with {workers} runs "
+                     "at a time), at the pace of finished runs:")
+        for key in sorted({(r.algo, r.scenario, r.steps) for r in unfinished.itertuples()}):
+            group = f"  {key[0]} on {key[1]}, {key[2]:,} decisions"
+            if key in rates:
+                rate, n, where = rates[key]
+                lines.append(f"{group}: {rate:.4f} s a decision ({n} finished run{'s' * (n > 1)} of {where})")
+            else:
+                lines.append(f"{group}: no finished run of that budget to measure, not counted")
+        lines.append("the scoring after each training comes on top (an estimate: the pace depends on the machine and "
+                     "on what else runs)")
+    return table, lines
+
+
+def format_status(table: pd.DataFrame, lines: list[str]) -> str:
+    """The table, a line a job, and the summary lines under it."""
+    def hours(values):
+        return ["" if h is None or pd.isna(h) else f"{h:.2f}" for h in values]
+
+    shown = pd.DataFrame({"job": table["name"], "state": table["state"],
+                          "decisions": [f"{d:,} of {s:,}" for d, s in zip(table.decisions, table.steps)],
+                          "training [h]": hours(table.train_hours), "to go [h]": hours(table.hours_to_go)})
+    return shown.to_string(index=False) + "\n\n" + "\n".join(lines)
