@@ -322,3 +322,28 @@ def test_recorded_env_takes_overrides_on_top_and_refuses_another_encoder(tmp_pat
     assert encoder_digest(env) == weights_digest(PAPER_BUDGET_WEIGHTS) and env.observation_space.shape == (65,)
     with pytest.raises(ValueError, match="observation_config.vae"):
         recorded_env(run, config={"observation_config": {"vae": str(CPU_BUDGET_WEIGHTS)}})
+
+
+def test_evaluate_and_the_demo_drive_a_shipped_run_on_its_own_encoder_after_the_default_changed(monkeypatch):
+    """The shipped runs name no VAE: with the default moved to the paper-budget VAE, `evaluate`
+    and the demo still feed their agents the latent of data/vae/vae.pt."""
+    import drlurban.agents.evaluation as evaluation
+    import drlurban.agents.envs as envs
+    import drlurban.vae.latent as latent
+    from drlurban.experiments.demo import run_episode
+    from drlurban.vae.model import CPU_BUDGET_WEIGHTS, PAPER_BUDGET_WEIGHTS, resolve_weights, weights_digest
+
+    monkeypatch.setattr(latent, "DEFAULT_WEIGHTS", resolve_weights(PAPER_BUDGET_WEIGHTS))
+    seen = []
+    check = envs.check_encoder
+
+    def spy(recorded, env, where):
+        seen.append(envs.encoder_digest(env))
+        check(recorded, env, where)
+
+    monkeypatch.setattr(evaluation, "check_encoder", spy)
+    monkeypatch.setattr(envs, "check_encoder", spy)  # the demo imports it from here when it runs
+    run = Path(__file__).resolve().parents[1] / "data" / "results" / "sac-empty-s0"
+    evaluate(run, episodes=1)
+    run_episode("empty", 0, run, max_decisions=2)
+    assert seen == [weights_digest(CPU_BUDGET_WEIGHTS)] * 2
