@@ -28,8 +28,13 @@ def publish_fake(results: Path, job: Job, seconds: float) -> None:
 
 
 def in_progress(work: Path, job: Job, step: int, seconds: float) -> None:
-    curve(work / job.name, step, seconds)
-    (work / job.name / "CHECKPOINT").write_text(f"step-{step:09d}-abcdef\n")
+    """A run folder committed at `step` after `seconds`, whose curve has one row more (written
+    before a kill stopped the checkpoint after it): a resume goes on from `step`."""
+    folder = work / job.name
+    folder.mkdir(parents=True)
+    pd.DataFrame({"step": [step // 2, step, step + 50], "wall_time": [seconds / 2, seconds, seconds + 99.0]}).to_csv(
+        folder / "progress.csv", index=False)
+    (folder / "CHECKPOINT").write_text(f"step-{step:09d}-abcdef\n")
 
 
 def test_each_job_is_published_in_progress_not_started_or_waiting_and_the_rest_is_estimated_at_the_finished_pace(tmp_path):

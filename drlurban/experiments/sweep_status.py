@@ -27,11 +27,14 @@ from drlurban.agents.run_folder import committed_step
 from drlurban.experiments.jobs import Job, published
 
 
-def _training_seconds(progress_csv: Path) -> tuple[int, float] | None:
-    """(decisions, seconds) of a run's learning curve at its last row, or None without one."""
+def _training_seconds(progress_csv: Path, at_step: int | None = None) -> tuple[int, float] | None:
+    """(decisions, seconds) of a run's learning curve at its last row (at or before `at_step`),
+    or None without one."""
     if not progress_csv.is_file():
         return None
     curve = pd.read_csv(progress_csv, usecols=["step", "wall_time"])
+    if at_step is not None:
+        curve = curve[curve["step"] <= at_step]
     if curve.empty:
         return None
     return int(curve["step"].iloc[-1]), float(curve["wall_time"].iloc[-1])
@@ -56,8 +59,8 @@ def job_status(jobs: list[Job], results: Path, work: Path, waiting: dict[str, st
             step = committed_step(run_dir) if run_dir.is_dir() else 0
             if step:
                 state, decisions = "in progress", step
-                measured = _training_seconds(run_dir / "progress.csv")
-                seconds = measured[1] if measured and measured[0] <= step else None
+                measured = _training_seconds(run_dir / "progress.csv", at_step=step)  # a resume goes on from there
+                seconds = measured[1] if measured else None
         rows.append({"name": job.name, "algo": job.algo, "scenario": job.scenario, "state": state,
                      "decisions": decisions, "steps": job.steps,
                      "train_hours": None if seconds is None else seconds / 3600})
@@ -72,7 +75,7 @@ def pace(results_folders: list[Path]) -> dict[tuple[str, str, int], tuple[float,
         for summary_path in sorted(Path(folder).glob("*/summary.json")):
             job = json.loads(summary_path.read_text()).get("job") or {}
             measured = _training_seconds(summary_path.parent / "progress.csv")
-            if not measured or not job.get("algo") or measured[0] <= 0:
+            if not measured or not job.get("algo") or not job.get("steps") or measured[0] <= 0:
                 continue
             key = (job["algo"], job["scenario"], int(job["steps"]))
             seconds[key] = seconds.get(key, 0.0) + measured[1]
