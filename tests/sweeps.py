@@ -16,7 +16,7 @@ from drlurban.experiments.jobs import Job
 from drlurban.experiments.run_log import ATTEMPT_LINE, log_path
 
 WALL_CLOCK_COLUMNS = ["wall_time", "sps"]  # of progress.csv
-WALL_CLOCK_FIELDS = ["train_seconds_this_session"]  # of summary.json
+WALL_CLOCK_FIELDS = ["train_seconds_this_session", "score_seconds"]  # of summary.json
 
 
 def tiny_job(algo: str = "sac", seed: int = 0, **changes) -> Job:

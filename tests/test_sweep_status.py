@@ -56,8 +56,9 @@ def test_each_job_is_published_in_progress_not_started_or_waiting_and_the_rest_i
     assert rows.loc[fresh.name, "hours_to_go"] == pytest.approx(1.0)
     assert pd.isna(rows.loc[other.name, "hours_to_go"]) and pd.isna(rows.loc[later.name, "hours_to_go"])  # no td3 run, no run of 2000
     assert lines[0] == "1 of 5 jobs published, 1 in progress, 2 not started, 1 waits for sac_entropy"
-    assert "training to go: about 1.8 core-hours (about 0.9 hours with 2 runs at a time)" in lines[2]
-    assert any("td3 on dense, 1,000 decisions: no finished run of that budget to measure, not counted" in line for line in lines)
+    assert lines[2].startswith("to go: about 1.8 core-hours (about 0.9 hours with 2 runs at a time): training 1.8 (some not "
+                               "counted), scoring 0.0 (some not counted)")
+    assert "  td3 on dense, 1,000 decisions: training not counted (no finished run of that budget); scoring not counted" in "\n".join(lines)
 
 
 def test_a_published_run_of_another_budget_or_stream_is_not_counted_as_the_jobs(tmp_path):
@@ -80,7 +81,7 @@ def test_the_pace_pools_a_groups_runs_and_the_sweeps_own_runs_come_before_the_re
     table, lines = sweep_status([Job("sac", "dense", 2, STEPS), Job("td3", "empty", 1, STEPS)], own, tmp_path / "work",
                                 reference=(reference,))
     assert table.hours_to_go.tolist() == [pytest.approx(2000 / 3600), pytest.approx(500 / 3600)]
-    assert any(f"0.5000 s a decision (1 finished run of {reference})" in line for line in lines)
+    assert any(f"td3 on empty, 1,000 decisions: training 0.5000 s a decision (1 run of {reference})" in line for line in lines)
 
 
 def test_reproduce_status_trains_nothing_and_lists_the_rows_waiting_for_their_study(tmp_path, monkeypatch, capsys):
@@ -97,3 +98,28 @@ def test_reproduce_status_trains_nothing_and_lists_the_rows_waiting_for_their_st
 def test_ablate_status_reads_the_studies_runs(tmp_path, capsys):
     main(["ablate", "--status", "--only", "ddqn_empty", "--results", str(tmp_path / "results"), "--work", str(tmp_path / "work")])
     assert "0 of 15 jobs published, 0 in progress, 15 not started" in capsys.readouterr().out
+
+
+def test_the_scoring_to_go_counts_the_episodes_each_job_will_drive_at_the_measured_pace(tmp_path):
+    """A plan job scores each agent saved in its last half (and the last one) on its validation
+    episodes, then the selected and the last agent on its test episodes; a study's job its last
+    agent only. The pace of an episode comes from the summaries that record `score_seconds`."""
+    from drlurban.experiments.sweep_status import episodes_to_score, episodes_scored
+
+    plan_job = Job("sac", "dense", 0, 200_000, episodes=100)  # agents every 20k: 100k to 200k, 6 candidates
+    assert episodes_to_score(plan_job) == 6 * 50 + 2 * 100
+    assert episodes_to_score(Job("sac", "dense", 0, 200_000, stream="validation")) == 50
+    assert episodes_to_score(Job("sac", "dense", 0, 2_000, episodes=5)) == 5  # no agent saved: the last one only
+    selected = {"episodes": 100, "job": {"steps": 200_000}, "last": {"episodes": 100},
+                "selection": {"selected_step": 160_000, "episodes": 50, "candidates": [{}] * 6}}
+    assert episodes_scored(selected) == 500
+    assert episodes_scored({**selected, "selection": {**selected["selection"], "selected_step": 200_000}}) == 400
+
+    results = tmp_path / "results"
+    done, waiting = Job("sac", "dense", 0, STEPS), Job("sac", "dense", 1, STEPS)
+    publish_fake(results, done, 3600.0)
+    summary = json.loads((results / done.name / "summary.json").read_text())
+    (results / done.name / "summary.json").write_text(json.dumps({**summary, "episodes": 50, "score_seconds": 100.0}))
+    table, lines = sweep_status([done, waiting], results, tmp_path / "work")
+    assert table.score_hours.tolist() == [0.0, pytest.approx(100.0 / 3600)]  # 50 episodes at 2 s
+    assert "scoring 2.00 s an episode (1 run of" in "\n".join(lines)

@@ -342,7 +342,7 @@ def add_parsers(commands) -> None:
     p.add_argument("--work", type=Path, default=Path("runs/ablations"), help="runs in progress (default runs/ablations)")
     p.add_argument("--status", action="store_true",
                    help="train nothing: print each run's state (published, in progress, not started), the training "
-                        "hours so far and an estimate of those to go")
+                        "hours so far and an estimate of the training and scoring to go")
     p.set_defaults(func=_ablate)
 
     p = commands.add_parser("ablation-table", help="summarise finished ablation runs (writes summary.csv/.md)")

@@ -23,7 +23,7 @@ validation stream: the ablations choose between settings, and choices are made t
 Results of a job `<algo>-<scenario>-s<seed>` under the results folder:
 `progress.csv` (the learning curve), `episodes.csv` (one row per evaluation episode of the
 published agent), `summary.json` (return, success at each checkpoint, termination causes,
-wall-clock, steps, the command, the stream and base seed of its episodes; after a selection,
+wall-clock of the training and of the scoring, steps, the command, the stream and base seed of its episodes; after a selection,
 `selection` with the validation scores of every candidate and `last` with the last agent's
 test numbers), `last_episodes.csv` (the last agent's test episodes, after a selection),
 `model.pt` (the published agent's weights) and `config.json` (the training settings).
@@ -231,12 +231,15 @@ def train_and_evaluate(job: Job, work: Path, *, command: str | None = None, atte
                       eval_steps=job.eval_steps, resume=trained > 0, overwrite=trained == 0, progress=progress,
                       agent_every=job.agent_every)
         train_seconds = time.time() - start
+        scoring_started = time.time()
         files, summary = score_and_choose(job, run_dir, log)
+        score_seconds = time.time() - scoring_started
         for name in ("progress.csv", "config.json"):
             files[name] = (run_dir / name).read_bytes()
         summary.update({
             "job": asdict(job),
             "train_seconds_this_session": round(train_seconds, 1),
+            "score_seconds": round(score_seconds, 1),  # the selection's and the test's episodes
             "command": command if command is not None else command_line(),
         })
         files["summary.json"] = (json.dumps(summary, indent=2) + "\n").encode()

@@ -195,7 +195,7 @@ def add_parsers(commands) -> None:
                    help="refuse the rows whose study is unfinished instead of running the study first")
     p.add_argument("--status", action="store_true",
                    help="train nothing: print each job's state (published, in progress, not started, waiting for its "
-                        "study), the training hours so far and an estimate of those to go")
+                        "study), the training hours so far and an estimate of the training and scoring to go")
     p.set_defaults(func=_reproduce)
 
     p = commands.add_parser("table", help="print the success-rate table from finished results")

@@ -6,14 +6,14 @@ budget and stream), in progress (the decision of its run folder's committed chec
 the work folder, from which a restarted sweep resumes) or not started; and the hours of
 training it has taken (the last `wall_time` of its progress.csv: the evaluations during
 training included, the scoring after it not). From the published runs, the pace of a decision
-for each algorithm, scenario and budget (their training seconds over their decisions), and
-from that the training still to go: each unfinished job's remaining decisions at the pace of
-its algorithm, scenario and budget. `reference` adds finished runs measured elsewhere (the plan
-takes the studies' runs of data/ablations, then the shipped runs of data/results, while it has
-none of its own). An estimate only: the pace depends on the machine and on what else it runs,
-and the scoring after each training (the selection's validation episodes and the test
-episodes) comes on top. A row of the plan whose study has not chosen its settings yet is
-listed as waiting for the study.
+for each algorithm, scenario and budget (their training seconds over their decisions) and of
+a scored episode (their `score_seconds` over the episodes their scoring drove), and from those
+what is still to go: each unfinished job's remaining decisions, and the episodes its scoring
+will drive (the selection's validation episodes, the test episodes of the selected and the last
+agent). `reference` adds finished runs measured elsewhere (the plan takes the studies' runs of
+data/ablations, then the shipped runs of data/results, while it has none of its own). An
+estimate only: the pace depends on the machine and on what else it runs. A row of the plan
+whose study has not chosen its settings yet is listed as waiting for the study.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from pathlib import Path
 import pandas as pd
 
 from drlurban.agents.run_folder import committed_step
-from drlurban.experiments.jobs import Job, published
+from drlurban.experiments.jobs import Job, candidates, published
 
 
 def _training_seconds(progress_csv: Path, at_step: int | None = None) -> tuple[int, float] | None:
@@ -84,20 +84,68 @@ def pace(results_folders: list[Path]) -> dict[tuple[str, str, int], tuple[float,
     return {key: (seconds[key] / decisions[key], runs[key]) for key in seconds}
 
 
+def episodes_to_score(job: Job) -> int:
+    """The episodes `jobs.score_and_choose` drives for `job` at most: each candidate's
+    validation episodes and the test episodes of the selected and of the last agent, or the
+    `episodes` of a job without a selection."""
+    saved = [(step, Path()) for step in range(job.agent_every, job.steps + 1, job.agent_every)]
+    pool = candidates(saved, job.steps, Path()) if job.stream == "test" else []
+    return len(pool) * job.selection_episodes + 2 * job.episodes if len(pool) >= 2 else job.episodes
+
+
+def episodes_scored(summary: dict) -> int:
+    """The episodes a published job's scoring drove (its summary.json)."""
+    selection = summary.get("selection")
+    if not selection:
+        return int(summary["episodes"])
+    last = 0 if selection["selected_step"] == summary["job"]["steps"] else int(summary["last"]["episodes"])
+    return len(selection["candidates"]) * int(selection["episodes"]) + int(summary["episodes"]) + last
+
+
+def scoring_pace(results_folders: list[Path]) -> dict[tuple[str, str, int], tuple[float, int]]:
+    """(seconds of scoring an episode, runs measured) by (algo, scenario, budget), over the
+    finished runs under `results_folders` whose summary records its scoring time
+    (`score_seconds`: the runs published since it is recorded)."""
+    seconds, episodes, runs = {}, {}, {}
+    for folder in results_folders:
+        for summary_path in sorted(Path(folder).glob("*/summary.json")):
+            summary = json.loads(summary_path.read_text())
+            job = summary.get("job") or {}
+            if "score_seconds" not in summary or not job.get("algo") or not job.get("steps"):
+                continue
+            key = (job["algo"], job["scenario"], int(job["steps"]))
+            seconds[key] = seconds.get(key, 0.0) + float(summary["score_seconds"])
+            episodes[key] = episodes.get(key, 0) + episodes_scored(summary)
+            runs[key] = runs.get(key, 0) + 1
+    return {key: (seconds[key] / episodes[key], runs[key]) for key in seconds if episodes[key]}
+
+
+def _first_measured(measure, folders: tuple) -> dict:
+    """`measure`'s result per group from the first of `folders` that has runs of the group."""
+    found = {}
+    for folder in folders:
+        for key, (rate, n) in measure([Path(folder)]).items():
+            found.setdefault(key, (rate, n, str(folder)))
+    return found
+
+
 def sweep_status(jobs: list[Job], results: Path, work: Path, reference: tuple[Path, ...] = (),
                  workers: int = 2, waiting: dict[str, str] | None = None) -> tuple[pd.DataFrame, list[str]]:
-    """`job_status`'s table with `hours_to_go` (training only, at the `pace` of the sweep's own
-    published runs, else of the first of the `reference` folders with runs of the same
-    algorithm, scenario and budget;
-    None where neither has one), and the summary lines `format_status` prints (the wall-clock
-    to go with `workers` runs at a time)."""
+    """`job_status`'s table with `hours_to_go`, the training still to go at the `pace` of the
+    sweep's own published runs, else of the first of the `reference` folders with runs of the
+    same algorithm, scenario and budget, and `score_hours`, the scoring of an unpublished job
+    (`episodes_to_score` at the `scoring_pace` found the same way); None where no run measures
+    it. Also the summary lines `format_status` prints (the wall-clock to go with `workers` runs
+    at a time)."""
     table = job_status(jobs, results, work, waiting)
-    rates = {}
-    for folder in (results, *reference):  # the first folder with runs of a group measures it
-        for key, (rate, n) in pace([Path(folder)]).items():
-            rates.setdefault(key, (rate, n, str(folder)))
+    folders = (results, *reference)
+    rates, scoring = _first_measured(pace, folders), _first_measured(scoring_pace, folders)
+    keys = [(r.algo, r.scenario, r.steps) for r in table.itertuples()]
     table["hours_to_go"] = [(row.steps - row.decisions) * rates[key][0] / 3600 if key in rates else None
-                            for row, key in ((r, (r.algo, r.scenario, r.steps)) for r in table.itertuples())]
+                            for row, key in zip(table.itertuples(), keys)]
+    table["score_hours"] = [0.0 if row.state == "published" else
+                            (episodes_to_score(job) * scoring[key][0] / 3600 if key in scoring else None)
+                            for row, key, job in zip(table.itertuples(), keys, jobs)]
     counts = table["state"].value_counts()
     lines = [f"{counts.get('published', 0)} of {len(table)} jobs published, {counts.get('in progress', 0)} in progress, "
              f"{counts.get('not started', 0)} not started"
@@ -106,18 +154,26 @@ def sweep_status(jobs: list[Job], results: Path, work: Path, reference: tuple[Pa
              f"{table.loc[table.state == 'published', 'train_hours'].sum():.1f})"]
     unfinished = table[table.state != "published"]
     if len(unfinished):
-        to_go = unfinished["hours_to_go"].sum()
-        lines.append(f"training to go: about {to_go:.1f} core-hours (about {to_go / workers:.1f} hours with {workers} runs "
-                     "at a time), at the pace of finished runs:")
-        for key in sorted({(r.algo, r.scenario, r.steps) for r in unfinished.itertuples()}):
-            group = f"  {key[0]} on {key[1]}, {key[2]:,} decisions"
+        groups = sorted({(r.algo, r.scenario, r.steps) for r in unfinished.itertuples()})
+        train, score = unfinished["hours_to_go"].sum(), unfinished["score_hours"].sum()
+        partly = {name: " (some not counted)" if unfinished[name].isna().any() else "" for name in ("hours_to_go", "score_hours")}
+        lines.append(f"to go: about {train + score:.1f} core-hours (about {(train + score) / workers:.1f} hours with "
+                     f"{workers} runs at a time): training {train:.1f}{partly['hours_to_go']}, scoring {score:.1f}"
+                     f"{partly['score_hours']}, at the pace of finished runs (an estimate: it depends on the machine "
+                     "and on what else runs):")
+        for key in groups:
+            group = f"  {key[0]} on {key[1]}, {key[2]:,} decisions: "
             if key in rates:
                 rate, n, where = rates[key]
-                lines.append(f"{group}: {rate:.4f} s a decision ({n} finished run{'s' * (n > 1)} of {where})")
+                training = f"training {rate:.4f} s a decision ({n} run{'s' * (n > 1)} of {where})"
             else:
-                lines.append(f"{group}: no finished run of that budget to measure, not counted")
-        lines.append("the scoring after each training comes on top (an estimate: the pace depends on the machine and "
-                     "on what else runs)")
+                training = "training not counted (no finished run of that budget)"
+            if key in scoring:
+                rate, n, where = scoring[key]
+                scored = f"scoring {rate:.2f} s an episode ({n} run{'s' * (n > 1)} of {where})"
+            else:
+                scored = "scoring not counted (no run that recorded its scoring time)"
+            lines.append(group + training + "; " + scored)
     return table, lines
 
 
@@ -128,5 +184,6 @@ def format_status(table: pd.DataFrame, lines: list[str]) -> str:
 
     shown = pd.DataFrame({"job": table["name"], "state": table["state"],
                           "decisions": [f"{d:,} of {s:,}" for d, s in zip(table.decisions, table.steps)],
-                          "training [h]": hours(table.train_hours), "to go [h]": hours(table.hours_to_go)})
+                          "training [h]": hours(table.train_hours), "training to go [h]": hours(table.hours_to_go),
+                          "scoring [h]": hours(table.score_hours)})
     return shown.to_string(index=False) + "\n\n" + "\n".join(lines)
