@@ -97,7 +97,9 @@ def test_reproduce_status_trains_nothing_and_lists_the_rows_waiting_for_their_st
 
 def test_ablate_status_reads_the_studies_runs(tmp_path, capsys):
     main(["ablate", "--status", "--only", "ddqn_empty", "--results", str(tmp_path / "results"), "--work", str(tmp_path / "work")])
-    assert "0 of 15 jobs published, 0 in progress, 15 not started" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "0 of 15 jobs published, 0 in progress, 15 not started" in out
+    assert "to go: not estimated, no finished run measures these jobs' groups:" in out  # not "about 0.0 core-hours"
 
 
 def test_the_scoring_to_go_counts_the_episodes_each_job_will_drive_at_the_measured_pace(tmp_path):

@@ -157,10 +157,13 @@ def sweep_status(jobs: list[Job], results: Path, work: Path, reference: tuple[Pa
         groups = sorted({(r.algo, r.scenario, r.steps) for r in unfinished.itertuples()})
         train, score = unfinished["hours_to_go"].sum(), unfinished["score_hours"].sum()
         partly = {name: " (some not counted)" if unfinished[name].isna().any() else "" for name in ("hours_to_go", "score_hours")}
-        lines.append(f"to go: about {train + score:.1f} core-hours (about {(train + score) / workers:.1f} hours with "
-                     f"{workers} runs at a time): training {train:.1f}{partly['hours_to_go']}, scoring {score:.1f}"
-                     f"{partly['score_hours']}, at the pace of finished runs (an estimate: it depends on the machine "
-                     "and on what else runs):")
+        if unfinished["hours_to_go"].isna().all() and unfinished["score_hours"].isna().all():
+            lines.append("to go: not estimated, no finished run measures these jobs' groups:")
+        else:
+            lines.append(f"to go: about {train + score:.1f} core-hours (about {(train + score) / workers:.1f} hours with "
+                         f"{workers} runs at a time): training {train:.1f}{partly['hours_to_go']}, scoring {score:.1f}"
+                         f"{partly['score_hours']}, at the pace of finished runs (an estimate: it depends on the machine "
+                         "and on what else runs):")
         for key in groups:
             group = f"  {key[0]} on {key[1]}, {key[2]:,} decisions: "
             if key in rates:
