@@ -216,3 +216,26 @@ def test_the_written_summary_states_its_findings_from_its_own_table(tmp_path):
     assert "goal         0 % [0 %, 28 %] against 30 % [11 %, 60 %]: sac-base ahead, the intervals overlap" in text
     assert "10 of 10 episodes (0 rear-end) against 7 of 10 (4 rear-end)" in text
     assert pd.read_csv(tmp_path / "summary.csv").shape[0] == 2
+
+
+def test_the_written_summary_names_each_choice_with_the_goal_share_of_every_seed(tmp_path):
+    from drlurban.experiments.ablations import write_summary
+
+    for seed, goals in enumerate((3, 10, 0)):  # seed 2 of base never reaches the goal
+        fake_run(tmp_path, "sac", "base", seed, [5] * goals + [1] * (10 - goals), {}, stream="validation")
+    fake_run(tmp_path, "sac", "k10", 1, [5] * 10, {}, stream="validation")
+    fake_run(tmp_path, "sac", "k10", 0, [5] * 5 + [2] * 5, {}, stream="validation")
+    write_summary(tmp_path)
+    text = (tmp_path / "summary.md").read_text()
+    choices = text[text.index("## Choices"):text.index("## Findings")]
+    assert "- **frame_skip** no choice yet: sac-k1, sac-k10 lack finished seeds at their budget" in choices
+    assert "  - sac-base: s0 30%, s1 100%, s2 0%" in choices and "  - sac-k10: s0 50%, s1 100%" in choices
+    for seed in range(2, 3):
+        fake_run(tmp_path, "sac", "k10", seed, [1] * 10, {}, stream="validation")
+    for seed in range(3):
+        fake_run(tmp_path, "sac", "k1", seed, [1] * 10, {}, stream="validation")
+    write_summary(tmp_path)
+    text = (tmp_path / "summary.md").read_text()
+    assert "- **frame_skip** keeps **sac-k10**. Goal share by seed:" in text  # 50 % against base's 43 %
+    summary = pd.read_csv(tmp_path / "summary.csv").set_index("variant")
+    assert summary.loc["sac-base", "seed_list"] == "0;1;2" and summary.loc["sac-base", "seed_goal"] == "0.3000;1.0000;0.0000"

@@ -232,7 +232,9 @@ def _summary_row(comparison: str, stream: str, v: str, variants: tuple[str, ...]
     runs = sorted(runs, key=lambda r: r["summary"]["job"]["seed"])
     row = {"comparison": comparison, "stream": stream, "variant": v, "paper_setting": v == variants[0],
            "seeds": len(runs), "steps": sorted({r["summary"]["job"]["steps"] for r in runs}),
-           "episodes": int(sum(len(r["checkpoints"]) for r in runs))}
+           "episodes": int(sum(len(r["checkpoints"]) for r in runs)),
+           "seed_list": [int(r["summary"]["job"]["seed"]) for r in runs],
+           "seed_goal": [float(np.mean(r["checkpoints"] >= len(CHECKPOINTS))) for r in runs]}
     for k, name in enumerate(CHECKPOINTS, start=1):
         share, lo, hi = checkpoint_share([r["checkpoints"] for r in runs], k)
         row.update({name: share, f"{name}_low": lo, f"{name}_high": hi})
@@ -291,6 +293,32 @@ def format_summary(table: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
+def format_choices(table: pd.DataFrame) -> str:
+    """Markdown: for each comparison scored on the validation stream, the variant `choose`
+    keeps (or what it still waits for), and each variant's goal share seed by seed: the
+    pooled share's interval does not say whether a variant wins on every seed or on a few."""
+    rows = table[table["stream"] == "validation"] if len(table) else table
+    out = ["## Choices", "", f"Made on the validation stream by `ablations.choose`, by a rule written before the runs: {CHOICE_RULE}.", ""]
+    if rows.empty:
+        return "\n".join(out + ["(no comparison scored on the validation stream yet)", ""])
+    for comparison, group in rows.groupby("comparison", sort=False):
+        chosen = choose(table, comparison)
+        if chosen:
+            verdict = f"keeps **{chosen}**" + (" (the paper's setting)" if chosen == COMPARISONS[comparison][1][0] else "")
+        else:
+            budget = {v: VARIANTS[v].steps or DEFAULT_STEPS for v in COMPARISONS[comparison][1]}
+            done = {r["variant"] for _, r in group.iterrows()
+                    if r["seeds"] >= DEFAULT_SEEDS and set(r["steps"]) == {budget[r["variant"]]}}
+            short = [v for v in COMPARISONS[comparison][1] if v not in done]
+            verdict = (f"no choice yet: {', '.join(short)} lack{'s' if len(short) == 1 else ''} finished seeds at "
+                       f"{'its' if len(short) == 1 else 'their'} budget (each variant needs {DEFAULT_SEEDS})")
+        out.append(f"- **{comparison}** {verdict}. Goal share by seed:")
+        for _, r in group.iterrows():
+            seeds = ", ".join(f"s{s} {g:.0%}" for s, g in zip(r["seed_list"], r["seed_goal"]))
+            out.append(f"  - {r['variant']}: {seeds}")
+    return "\n".join(out + [""])
+
+
 STREAM_NOTE = {"validation": "validation episodes",
                "test": "test episodes: scored before the validation stream existed; to be trained again"}
 
@@ -302,7 +330,8 @@ def write_summary(results: Path = RESULTS) -> pd.DataFrame:
 
     table = summary_table(results)
     if not table.empty:
-        flat = table.assign(steps=table["steps"].map(lambda s: ";".join(map(str, s))))
+        flat = table.assign(**{c: table[c].map(lambda s: ";".join(map(str, s))) for c in ("steps", "seed_list")},
+                            seed_goal=table["seed_goal"].map(lambda s: ";".join(f"{g:.4f}" for g in s)))
         write_file_atomically(Path(results) / "summary.csv", flat.to_csv(index=False, float_format="%.4f").encode())
         header = ("# Ablations: summary\n\nWritten by `python -m drlurban ablation-table` from the runs in this folder "
                   "(commands and budgets: README.md). Shares of 50 evaluation episodes a seed reaching each "
@@ -311,7 +340,7 @@ def write_summary(results: Path = RESULTS) -> pd.DataFrame:
                   "`validation` (the ablations' stream), or `test` for the runs scored on the success table's "
                   "episodes before the validation stream existed, kept until they are trained again "
                   "(README.md says how).\n\n")
-        text = header + format_summary(table) + "\n" + _findings(Path(results) / "summary.csv")
+        text = header + format_summary(table) + "\n" + format_choices(table) + "\n" + _findings(Path(results) / "summary.csv")
         write_file_atomically(Path(results) / "summary.md", text.encode())
     return table
 
