@@ -341,3 +341,13 @@ def test_held_out_report_matches_the_metrics_on_the_whole_set():
     logits, mu, log_var = vae(torch.as_tensor(images).permute(0, 3, 1, 2).float() / 255, sample=False)
     assert report["loss"]["loss"] == pytest.approx(loss_terms(logits, torch.as_tensor(images).permute(0, 3, 1, 2).float() / 255,
                                                               mu, log_var)["loss"].item(), rel=1e-5)
+
+
+def test_describe_weights_reads_the_training_budget_beside_the_file(tmp_path):
+    from drlurban.vae.model import describe_weights
+
+    assert describe_weights("data/vae-paper/vae.pt") == (
+        "data/vae-paper/vae.pt: 100 epochs at lr 0.0001, 47,500 of 50,000 bird-views (2,500 held out)")
+    bare = tmp_path / "vae.pt"
+    bare.write_bytes(b"")
+    assert describe_weights(bare) == f"{bare}: no metadata beside it (vae.json), so no recorded training budget"

@@ -215,6 +215,21 @@ def weights_digest(path: Path | str = DEFAULT_WEIGHTS) -> str:
     return _digest(path, stat.st_mtime_ns, stat.st_size)
 
 
+def describe_weights(path: Path | str = DEFAULT_WEIGHTS) -> str:
+    """One line on a VAE weights file: where it is (from the project's root where it lies
+    inside it) and the training budget its metadata (vae.json beside it) records, e.g.
+    "data/vae/vae.pt: 8 epochs at lr 0.001, 47,500 of 50,000 bird-views (2,500 held out)"; for
+    the notebooks, which say which encoder their live runs use."""
+    path = resolve_weights(path).resolve()
+    shown = path.relative_to(PROJECT_ROOT) if path.is_relative_to(PROJECT_ROOT) else path
+    metadata = path.with_suffix(".json")
+    if not metadata.is_file():
+        return f"{shown}: no metadata beside it ({metadata.name}), so no recorded training budget"
+    m = json.loads(metadata.read_text())
+    return (f"{shown}: {m['epochs']} epochs at lr {m['lr']:g}, {m['images'] - m['held_out']:,} of {m['images']:,} "
+            f"bird-views ({m['held_out']:,} held out)")
+
+
 @lru_cache(maxsize=16)
 def _digest(path: Path, mtime_ns: int, size: int) -> str:  # cached while the file is unchanged
     return hashlib.sha256(path.read_bytes()).hexdigest()
