@@ -20,7 +20,8 @@ Three ways to set a share beside another, from the weakest claim to the stronges
   paper's seeds, which one trained model does not show.
 Two shares of ours (two agents, two ablation variants) are set side by side by position and
 by whether their intervals overlap. Intervals that do not overlap mean a difference at
-least at 95 %; intervals that overlap do not mean the two are equal, only that these seeds
+least at 95 %, as far as the intervals hold their 95 % (with three seeds that differ much a
+two-level interval is a little narrow, and one of [0 %, 0 %] has no width: statistics.py); intervals that overlap do not mean the two are equal, only that these seeds
 and episodes do not tell them apart this way.
 """
 

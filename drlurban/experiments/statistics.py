@@ -24,7 +24,8 @@ share already carries its episodes' chance, and drawing its episodes again adds 
 second time. With S seeds of n episodes, seed shares spread with variance s_b^2 and episode
 variance p(1-p), the resampled mean has a variance of about
 ((S-1)/S (s_b^2 + p(1-p)/n) + p(1-p)/n) / S against the mean's (s_b^2 + p(1-p)/n) / S: up to
-twice as large where the seeds' true shares do not differ, close where they differ much. The
+(2S-1)/S times as large where the seeds' true shares do not differ (5/3 with three seeds,
+towards twice with many), and (S-1)/S times, a little narrow, where they differ much. The
 power figures (scripts/power.py) count what that costs in seeds.
 
 `seed_level_interval` is the bootstrap of the seeds' shares alone (resample seeds, keep their
