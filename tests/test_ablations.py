@@ -239,3 +239,16 @@ def test_the_written_summary_names_each_choice_with_the_goal_share_of_every_seed
     assert "- **frame_skip** keeps **sac-k10**. Goal share by seed:" in text  # 50 % against base's 43 %
     summary = pd.read_csv(tmp_path / "summary.csv").set_index("variant")
     assert summary.loc["sac-base", "seed_list"] == "0;1;2" and summary.loc["sac-base", "seed_goal"] == "0.3000;1.0000;0.0000"
+
+
+def test_ddqn_discount_study_sets_gamma_alone_on_dense_traffic_and_the_paper_budget_vae():
+    jobs = plan(only="ddqn_discount")
+    assert [j.name for j in jobs] == [f"ddqn-dense-{v}-s{s}" for v in ("vae_paper", "vae_paper_gamma099") for s in range(3)]
+    assert {j.steps for j in jobs} == {200_000} and {j.stream for j in jobs} == {"validation"}
+    by_variant = {j.variant: j for j in jobs if j.seed == 0}
+    latent = {"observation_config": {"vae": "data/vae-paper/vae.pt"}}
+    assert by_variant["vae_paper"].env_config == by_variant["vae_paper_gamma099"].env_config == latent
+    assert by_variant["vae_paper"].overrides == {} and by_variant["vae_paper_gamma099"].overrides == {"gamma": 0.99}
+    from drlurban.agents.ddqn import DDQNConfig
+
+    assert DDQNConfig().gamma == 0.95  # the base variant discounts with the agent's default

@@ -190,7 +190,8 @@ def test_a_run_scored_on_another_stream_is_not_published_for_the_job(tmp_path):
         Job("sac", "dense", 0, 100, episodes=-5)
 
 
-CHOSEN = {"ddqn_empty": "ddqn-empty-kappa02", "perception": "sac-vae_paper_motion", "sac_entropy": "sac-vae_paper"}
+CHOSEN = {"ddqn_empty": "ddqn-empty-kappa02", "perception": "sac-vae_paper_motion", "sac_entropy": "sac-vae_paper",
+          "ddqn_discount": "ddqn-vae_paper"}
 
 
 def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
@@ -239,15 +240,24 @@ def test_the_studies_choices_set_what_the_paper_leaves_open():
     assert plan(only="sac-motion", choices={**CHOSEN, "perception": "sac-vae_paper"}) == []  # the paper's state won
     assert [job.name for job in plan(only="td3", seeds=2, choices={})] == ["td3-dense-s0", "td3-empty-s0",
                                                                           "td3-dense-s1", "td3-empty-s1"]
+    # DDQN's settings come from two studies, each one setting against the paper-faithful ones: combined
+    both = plan(only="ddqn", seeds=1, choices={**CHOSEN, "ddqn_empty": "ddqn-empty-steer7",
+                                                "ddqn_discount": "ddqn-vae_paper_gamma099"})
+    assert [(job.name, job.overrides, job.env_config["discrete_steering"]) for job in both] == [
+        ("ddqn-dense-s0", {"gamma": 0.99, **F64}, [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3]),
+        ("ddqn-empty-s0", {"gamma": 0.99, **F64}, [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3])]
+    assert both[0].env_config["observation_config"] == {"vae": PLAN_VAE, **F64}
 
 
 def test_a_row_whose_study_is_unfinished_is_refused_with_the_command_that_finishes_it(monkeypatch, capsys):
-    unfinished = {"ddqn_empty": None, "perception": "sac-vae_paper_motion", "sac_entropy": "sac-vae_paper"}
+    unfinished = {"ddqn_empty": None, "perception": "sac-vae_paper_motion", "sac_entropy": "sac-vae_paper",
+                  "ddqn_discount": "ddqn-vae_paper"}
     with pytest.raises(StudyUnfinished, match=r"row\(s\) \['ddqn'\] .*ablate --only ddqn_empty --workers 2.*"
                                               r"--only sac,td3,sac-motion,ddpg"):
         plan(choices=unfinished)
     assert plan(only="sac,td3,ddpg", choices=unfinished)  # the rows whose studies are finished go ahead
-    with pytest.raises(StudyUnfinished, match=r"studies \['ddqn_empty', 'perception', 'sac_entropy'\].*--only td3,ddpg"):
+    with pytest.raises(StudyUnfinished, match=r"studies \['ddqn_discount', 'ddqn_empty', 'perception', 'sac_entropy'\]"
+                                              r".*--only td3,ddpg"):
         plan(choices={})
     monkeypatch.setattr(reproduce, "study_choices", lambda results=None: unfinished)
     with pytest.raises(SystemExit, match="ablate --only ddqn_empty"):
@@ -266,7 +276,7 @@ def test_the_one_command_runs_the_unfinished_study_first_then_the_rows_it_choose
 
     studies = tmp_path / "ablations"
     studies.mkdir()
-    answers = iter([{"ddqn_empty": None, "perception": None}, CHOSEN])
+    answers = iter([{**CHOSEN, "ddqn_empty": None, "perception": None}, CHOSEN])
     monkeypatch.setattr(reproduce, "make_runner", lambda *args: Recorder())
     monkeypatch.setattr(reproduce, "study_choices", lambda results=None: next(answers))
     monkeypatch.setattr(reproduce.ablations, "write_summary", lambda results: calls.append(("summary", results)))

@@ -10,7 +10,7 @@ ablations are choices. The shipped runs of the comparisons of the paper's tricks
 validation stream, and their agents are not shipped; the summary marks their rows `test`
 until they are trained again (`published` does not count a run scored on another stream as
 finished, so `ablate` trains them anew). The studies' runs (`perception`, `sac_entropy`,
-`ddqn_empty`) are scored on the validation stream from the start.
+`ddqn_empty`, `ddqn_discount`) are scored on the validation stream from the start.
 
 Comparisons (SAC unless said):
 - `off_route_shape`: r_o discrete (the paper's) against linear and quadratic in the distance;
@@ -27,8 +27,9 @@ Comparisons (SAC unless said):
   about 50k decisions in our first reproduction, so this one needs a longer budget than the
   default (`--steps 100000`);
 - `ddqn_discount`: DDQN discounting with gamma = 0.95 (our default, the paper gives none)
-  against 0.99; the difference showed from about 100k decisions on (the README's results, DDQN),
-  so this one too needs a longer budget (`--steps 200000`);
+  against 0.99, on dense traffic and the paper-budget VAE for 200 000 decisions (the two
+  parted from about 100k decisions on in the reproduction's first runs, the README's results,
+  DDQN), scored on the validation stream: a study, whose choice the plan's DDQN rows take;
 - `td3_exploration`: TD3's noise schedule (paper eq. 17) against constant Gaussian noise;
 - `velocity`: the bird-view with the history only (the paper's) against boxes stretched by
   each vehicle's speed (`velocity_horizon` = 1 s, see drlurban.perception.birdview), with its own VAE
@@ -50,8 +51,8 @@ Comparisons (SAC unless said):
   -dim(A) as SAC 2019 learns it (`learn_alpha`, drlurban.agents.sac), on the paper-budget
   VAE for 200 000 decisions; its fixed-alpha runs are the perception study's paper-state runs.
 
-The reproduction plan (drlurban.experiments.reproduce) takes the choices of the last three
-studies for its rows.
+The reproduction plan (drlurban.experiments.reproduce) takes the choices of the studies
+(`perception`, `ddqn_empty`, `sac_entropy`, `ddqn_discount`) for its rows.
 
 A variant's key is `<algo>-<name>`, or `<algo>-<scenario>-<name>` off the dense roundabout.
 
@@ -112,6 +113,7 @@ def _latent(birdview: dict, vae: str) -> dict:
 
 
 DDQN_STUDY_STEPS = 100_000
+DDQN_DISCOUNT_STEPS = 200_000
 STUDY_LATENT = {"observation_config": {"vae": PAPER_BUDGET_VAE}}  # the studies run on the paper-budget VAE
 SAC_BASE = Variant("sac", "base")
 VARIANTS = {v.key: v for v in [
@@ -134,7 +136,9 @@ VARIANTS = {v.key: v for v in [
     Variant("ddqn", "base"),
     Variant("ddqn", "uniform", agent_config={"exploration": "uniform"}),
     Variant("ddqn", "mse", agent_config={"loss": "mse", "max_grad_norm": None}),
-    Variant("ddqn", "gamma099", agent_config={"gamma": 0.99}),
+    Variant("ddqn", "vae_paper", STUDY_LATENT, needs=PAPER_BUDGET_VAE, steps=DDQN_DISCOUNT_STEPS),
+    Variant("ddqn", "vae_paper_gamma099", STUDY_LATENT, {"gamma": 0.99}, needs=PAPER_BUDGET_VAE,
+            steps=DDQN_DISCOUNT_STEPS),
     *[Variant("ddqn", name, {**STUDY_LATENT, **env}, agent, needs=PAPER_BUDGET_VAE, steps=DDQN_STUDY_STEPS, scenario="empty")
       for name, env, agent in [("base", {}, None),
                                ("steer7", {"discrete_steering": [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3]}, None),
@@ -153,7 +157,8 @@ COMPARISONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "frame_skip": ("frame skip k = 4 (paper) vs 1 vs 10", ("sac-base", "sac-k1", "sac-k10")),
     "ddqn_exploration": ("DDQN: Q-weighted draw (paper) vs uniform epsilon-greedy", ("ddqn-base", "ddqn-uniform")),
     "ddqn_stability": ("DDQN: Huber loss + gradient clip 10 (DQN's, ours) vs squared TD error", ("ddqn-base", "ddqn-mse")),
-    "ddqn_discount": ("DDQN: gamma 0.95 (ours; the paper gives none) vs 0.99", ("ddqn-base", "ddqn-gamma099")),
+    "ddqn_discount": ("DDQN, paper-budget VAE, 200k decisions: gamma 0.95 (ours; the paper gives none) vs 0.99",
+                      ("ddqn-vae_paper", "ddqn-vae_paper_gamma099")),
     "td3_exploration": ("TD3: noise schedule eq. 17 (paper) vs constant Gaussian", ("td3-base", "td3-gaussian")),
     "velocity": ("bird-view: history only (paper) vs speed-stretched boxes", ("sac-base", "sac-velocity")),
     "perception": ("paper-budget VAE, 200k decisions: the paper's state vs speed-stretched boxes vs "
@@ -363,7 +368,8 @@ def add_parsers(commands) -> None:
     p = commands.add_parser("ablate", help="train and evaluate the ablations, then print their summary")
     p.add_argument("--steps", type=positive_int, default=None,
                    help=f"decisions per run, for every variant (default {DEFAULT_STEPS:,}; the studies their own: perception "
-                        f"and sac_entropy {PERCEPTION_STEPS:,}, ddqn_empty {DDQN_STUDY_STEPS:,})")
+                        f"and sac_entropy {PERCEPTION_STEPS:,}, ddqn_empty {DDQN_STUDY_STEPS:,}, ddqn_discount "
+                        f"{DDQN_DISCOUNT_STEPS:,})")
     p.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS, help=f"seeds per variant (default {DEFAULT_SEEDS})")
     p.add_argument("--only", default=None, help="comma-separated comparisons, variants (e.g. sac-k1) or job names")
     add_backend_arguments(p)
@@ -387,7 +393,8 @@ def _ablate(args) -> int:
     if args.status:
         from drlurban.experiments.sweep_status import format_status, sweep_status
 
-        print(format_status(*sweep_status(jobs, args.results, args.work, workers=args.workers)))
+        # a pace from the studies' own runs, else from the shipped runs of the same budget
+        print(format_status(*sweep_status(jobs, args.results, args.work, (Path("data/results"),), workers=args.workers)))
         return 0
     runner = make_runner(args.backend, args.workers, args.address)
     missing = missing_inputs(jobs)

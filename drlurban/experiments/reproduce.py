@@ -7,7 +7,8 @@ state the perception study kept; its encoder and greedy actions in float64 (PLAN
 so that its published episodes replay on any x86-64 CPU (with numpy's AVX-512 loops off, as
 `import drlurban` leaves them: drlurban.sim.numpy_loops). What the paper leaves open is chosen on the validation
 stream by the ablation studies (`ablations.choose`), never on test episodes: DDQN's action
-set, temperature, reward scale and epsilon by the `ddqn_empty` study, SAC's temperature
+set, temperature, reward scale and epsilon by the `ddqn_empty` study and its discount by
+`ddqn_discount` (each one setting against the paper-faithful ones, combined), SAC's temperature
 (fixed or learned) by `sac_entropy`, the motion row's state by `perception` (its temperature
 that of the perception study's runs, fixed). For a row whose study is unfinished, `reproduce`
 first runs the study's unfinished runs (into `--ablations`), then the plan; with `--no-studies`
@@ -67,22 +68,24 @@ PLAN_PRECISION = "float64"
 
 @dataclass(frozen=True)
 class Row:
-    """A row of the plan: an algorithm, on the plan's VAE; `study` names the ablation
-    comparison whose chosen variant supplies the settings the paper leaves open (None: the
-    paper's settings as they are)."""
+    """A row of the plan: an algorithm, on the plan's VAE; `studies` names the ablation
+    comparisons whose chosen variants supply the settings the paper leaves open, each study
+    one setting against the paper-faithful ones, their choices combined (none: the paper's
+    settings as they are)."""
 
     key: str  # how --only names it
     algo: str
     variant: str = ""  # part of its jobs' names ("sac-dense-motion-s0")
-    study: str | None = None
+    studies: tuple[str, ...] = ()
     scenarios: tuple[str, ...] = ("dense", "empty")
 
 
 ROWS = (
-    Row("sac", "sac", study="sac_entropy"),  # the temperature: fixed alpha 0.2 or learned (the paper's is a reward scale)
+    Row("sac", "sac", studies=("sac_entropy",)),  # the temperature: fixed alpha 0.2 or learned (the paper's is a reward scale)
     Row("td3", "td3"),
-    Row("ddqn", "ddqn", study="ddqn_empty"),  # the action set, kappa, reward scale, epsilon: the paper leaves them open
-    Row("sac-motion", "sac", variant="motion", study="perception", scenarios=("dense",)),  # ours + motion
+    # the action set, kappa, reward scale, epsilon, the discount: the paper leaves them open
+    Row("ddqn", "ddqn", studies=("ddqn_empty", "ddqn_discount")),
+    Row("sac-motion", "sac", variant="motion", studies=("perception",), scenarios=("dense",)),  # ours + motion
     Row("ddpg", "ddpg", scenarios=("empty",)),  # the paper's front-view baseline
 )
 
@@ -100,23 +103,31 @@ def study_choices(results: Path | None = None) -> dict[str, str | None]:
     """The variant each study of the plan keeps (`ablations.choose`, validation stream
     only), or None while the study has unfinished runs."""
     table = ablations.summary_table(results or ablations.RESULTS)
-    return {row.study: ablations.choose(table, row.study) for row in ROWS if row.study}
+    return {study: ablations.choose(table, study) for row in ROWS for study in row.studies}
 
 
-def row_settings(row: Row, choice: str | None) -> tuple[dict, dict] | None:
-    """The task config and agent overrides of `row`'s jobs, given its study's choice: the
-    plan's VAE and PLAN_PRECISION, plus the chosen variant's settings. None for the motion row
-    when its study kept the paper's state (the paper-faithful SAC row is then the row to read)."""
-    latent = {"observation_config": {"vae": PLAN_VAE, "precision": PLAN_PRECISION}} if row.algo != "ddpg" else {}
-    precision = {"precision": PLAN_PRECISION}
-    if row.study is None:
-        return latent, precision
-    variant = ablations.VARIANTS[choice]
-    if row.variant == "motion" and variant.name == "vae_paper":
-        return None
-    env = dict(variant.env_config or {})
-    env["observation_config"] = {**latent["observation_config"], **env.get("observation_config", {})}
-    return env, {**(variant.agent_config or {}), **precision}
+def row_settings(row: Row, chosen: dict[str, str]) -> tuple[dict, dict] | None:
+    """The task config and agent overrides of `row`'s jobs, given its studies' choices
+    (`chosen`: study -> variant): the plan's VAE and PLAN_PRECISION, plus each chosen variant's
+    settings (two studies that set one setting to different values are refused). None for the
+    motion row when its study kept the paper's state (the paper-faithful SAC row is then the
+    row to read)."""
+    latent = {"vae": PLAN_VAE, "precision": PLAN_PRECISION} if row.algo != "ddpg" else {}
+    env, agent, observation = {}, {}, {}  # the studies' settings, combined
+    for study in row.studies:
+        variant = ablations.VARIANTS[chosen[study]]
+        if row.variant == "motion" and variant.name == "vae_paper":
+            return None
+        settings = dict(variant.env_config or {})
+        for merged, part in ((observation, settings.pop("observation_config", {})), (env, settings),
+                             (agent, variant.agent_config or {})):
+            clash = {k for k in part if k in merged and merged[k] != part[k]}
+            if clash:
+                raise ValueError(f"the studies {list(row.studies)} of row {row.key!r} set {sorted(clash)} differently")
+            merged.update(part)
+    if latent or observation:  # a study's own encoder (the velocity bird-view's) replaces the plan's
+        env["observation_config"] = {**latent, **observation}
+    return env, {**agent, "precision": PLAN_PRECISION}
 
 
 def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
@@ -150,7 +161,7 @@ def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
             raise ValueError(f"--only {sorted(wanted - known)} matches no row, scenario or job; accepted: rows "
                              f"{[r.key for r in ROWS]}, scenarios ['dense', 'empty'] or job names like 'sac-dense-s0'")
         names = [n for n in names if n[3] in wanted or n[0].key in wanted or n[1] in wanted]
-    studies = {row.study for row, *_ in names if row.study}
+    studies = {study for row, *_ in names for study in row.studies}
     if studies and choices is None:
         choices = study_choices()
     choices = dict(choices or {})
@@ -158,8 +169,8 @@ def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
         choices = {s: choices.get(s) or ablations.COMPARISONS[s][1][-1 if s == "perception" else 0] for s in studies}
     unfinished = sorted(s for s in studies if not choices.get(s))
     if unfinished:
-        rows = sorted({row.key for row, *_ in names if row.study in unfinished})
-        others = [r.key for r in ROWS if r.study not in unfinished]
+        rows = sorted({row.key for row, *_ in names if set(row.studies) & set(unfinished)})
+        others = [r.key for r in ROWS if not set(r.studies) & set(unfinished)]
         raise StudyUnfinished(
             f"the settings of row(s) {rows} are chosen by the ablation stud{'ies' if len(unfinished) > 1 else 'y'} "
             f"{unfinished}, not finished yet (data/ablations/summary.md): "
@@ -167,7 +178,7 @@ def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
             f"(--only {','.join(others)})", unfinished)
     jobs = []
     for row, scenario, seed, _ in sorted(names, key=lambda n: (n[2], n[1] != "dense", ROWS.index(n[0]))):
-        settings = row_settings(row, choices.get(row.study) if row.study else None)
+        settings = row_settings(row, {study: choices[study] for study in row.studies})
         if settings is None:
             continue
         env, agent = settings
@@ -250,7 +261,8 @@ def _status(args) -> int:
         except StudyUnfinished as unfinished:  # its rows' names do not depend on the choice: list them
             stand_in = {s: ablations.COMPARISONS[s][1][-1 if s == "perception" else 0] for s in unfinished.studies}
             jobs = plan(quick=args.quick, seeds=args.seeds, only=args.only, choices={**choices, **stand_in})
-            pending = {(r.algo, r.variant): r.study for r in ROWS if r.study in unfinished.studies}
+            pending = {(r.algo, r.variant): " and ".join(s for s in r.studies if s in unfinished.studies)
+                       for r in ROWS if set(r.studies) & set(unfinished.studies)}
             waiting = {job.name: pending[(job.algo, job.variant)] for job in jobs if (job.algo, job.variant) in pending}
     except ValueError as error:  # an --only that matches nothing
         raise SystemExit(str(error)) from error
