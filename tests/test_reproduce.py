@@ -485,6 +485,20 @@ def test_a_setting_added_after_a_run_reads_as_its_default_and_is_a_change_only_w
     assert settings_changes(job, folder) == ["config.gamma: 0.99 in the run, 0.95 now"]
 
 
+def test_runs_in_progress_are_resumed_before_new_ones_start(tmp_path, capsys):
+    from drlurban.experiments.jobs import split_published
+
+    jobs = [tiny_job(seed=s) for s in range(4)]
+    for seed, step in ((2, 150), (3, 300)):  # seeds 2 and 3 have a checkpoint
+        (tmp_path / "work" / jobs[seed].name).mkdir(parents=True)
+        (tmp_path / "work" / jobs[seed].name / "CHECKPOINT").write_text(f"step-{step:09d}-abc123\n")
+    assert committed_step(tmp_path / "work" / jobs[3].name) == 300
+    run_job(jobs[1], tmp_path / "results", tmp_path / "scratch")  # seed 1 is published
+    done, todo = split_published(jobs, tmp_path / "results", tmp_path / "work")
+    assert list(done) == [jobs[1].name] and [job.seed for job in todo] == [2, 3, 0]
+    assert [job.seed for job in split_published(jobs, tmp_path / "results")[1]] == [0, 2, 3]  # no work folder: as given
+
+
 def test_a_killed_local_run_is_reported_and_resumed_and_a_failing_one_tried_once_more(tmp_path, capfd):
     job, bad = tiny_job(), tiny_job(seed=1, overrides={"no_such_setting": 1})
     run_job(job, tmp_path / "uninterrupted", tmp_path / "work-uninterrupted")

@@ -382,8 +382,11 @@ class RunFailed(Exception):
         return "\n".join(lines + ["    " + line for line in self.tail])
 
 
-def split_published(jobs: list[Job], results: Path) -> tuple[dict[str, dict], list[Job]]:
-    """The summaries of the jobs already published (each announced) and the jobs to run."""
+def split_published(jobs: list[Job], results: Path, work: Path | None = None) -> tuple[dict[str, dict], list[Job]]:
+    """The summaries of the jobs already published (each announced) and the jobs to run: with
+    `work`, those whose run folder there has a checkpoint first (runs in progress are finished
+    before new ones start, so that a lost machine loses as few decisions as it can), each
+    group in the order given."""
     done, todo = {}, []
     for job in jobs:
         summary = published(job, results)
@@ -392,4 +395,6 @@ def split_published(jobs: list[Job], results: Path) -> tuple[dict[str, dict], li
         else:
             done[job.name] = summary
             print(f"{job.name}: already finished in {Path(results) / job.name}", flush=True)
+    if work is not None:
+        todo.sort(key=lambda job: _trained_steps(Path(work) / job.name) == 0)  # stable: in progress first
     return done, todo

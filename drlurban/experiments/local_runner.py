@@ -29,7 +29,7 @@ class LocalRunner:
         results, work = Path(results), Path(work)
         check_settings(jobs, results, work)
         outcomes: dict[str, dict | Exception]
-        outcomes, todo = split_published(jobs, results)
+        outcomes, todo = split_published(jobs, results, work)
         waiting = [(job, 1) for job in todo]
         running: dict = {}  # process -> (job, attempt)
         previous = _exit_on_sigterm()

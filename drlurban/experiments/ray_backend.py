@@ -45,7 +45,7 @@ class RayRunner:
         results, work = Path(results), Path(work).absolute()
         check_settings(jobs, results, work)
         outcomes: dict[str, dict | Exception]
-        outcomes, todo = split_published(jobs, results)
+        outcomes, todo = split_published(jobs, results, work)
         if not todo:
             return outcomes
         started = not ray.is_initialized()
