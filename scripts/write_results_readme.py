@@ -1,8 +1,11 @@
 """Writes data/results/README.md from the shipped runs themselves: the command that made
 each run (from its summary.json), each run's budget and training wall-clock (from its
-progress.csv), and the tables of `python -m drlurban table --failures` for both scenarios.
+progress.csv), and the tables of `python -m drlurban table --failures` for both scenarios;
+and, for data/results, the results block of the project's README.md (between README_BEGIN
+and README_END): the table beside the paper's, what it says cell by cell and how the test
+episodes ended (drlurban.experiments.findings), so that no result there is typed by hand.
 
-    python scripts/write_results_readme.py [--results data/results]
+    python scripts/write_results_readme.py [--results data/results] [--readme README.md]
 
 Run it after `python -m drlurban reproduce ...` has published new runs.
 """
@@ -18,6 +21,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from drlurban.experiments import findings  # noqa: E402
 from drlurban.experiments.results_table import (failure_table, format_failures, format_table, load_runs, markdown_table,  # noqa: E402
                                     success_table)
 
@@ -117,6 +121,37 @@ def retraining_head() -> str:
     return RETRAINING_HEAD.format(choices=choices, seeds=reproduce.PLAN_SEEDS, test_episodes=reproduce.TEST_EPISODES)
 
 
+README_BEGIN = "<!-- results: written by `python scripts/write_results_readme.py` from data/results; not by hand -->"
+README_END = "<!-- end of the results written by scripts/write_results_readme.py -->"
+
+
+def readme_results(runs: list[dict]) -> str:
+    """The README's results block: the dense table beside the paper's, what it says at each
+    checkpoint (`findings.paper_summary`), how the test episodes ended (`findings.failure_sentences`)
+    and the empty roundabout's table, each from `runs`."""
+    dense, empty = success_table(runs, "dense"), success_table(runs, "empty")
+    lines = [README_BEGIN, "", "Dense traffic, the paper's Table I beside ours (`python -m drlurban table`; the test "
+             "stream, below):", "", format_table(dense), "",
+             "What it says, algorithm by algorithm (`drlurban.experiments.findings`; notebook 09 prints it cell by cell):", ""]
+    lines += [f"- {sentence}" for sentence in findings.paper_summary(findings.paper_findings(dense))]
+    lines += ["", "How the test episodes ended (`python -m drlurban table --failures`; rear-end: our car ran into a car "
+              "ahead going its way, hit from behind: a car ran into ours, side: any other angle):", ""]
+    lines += [f"- {sentence}" for sentence in findings.failure_sentences(findings.failure_findings(failure_table(runs, "dense")))]
+    if not empty.empty:
+        lines += ["", "The empty roundabout (`python -m drlurban table --scenario empty --failures`; no paper column: the "
+                  "paper gives no table for it):", "", format_table(empty), "", format_failures(failure_table(runs, "empty"))]
+    return "\n".join(lines + ["", README_END])
+
+
+def replace_block(text: str, block: str, where: str) -> str:
+    """`text` with the part from README_BEGIN to README_END replaced by `block` (which holds
+    both); a text without exactly one such part is refused, naming `where`."""
+    if text.count(README_BEGIN) != 1 or text.count(README_END) != 1 or text.index(README_BEGIN) > text.index(README_END):
+        raise SystemExit(f"{where} must hold the lines {README_BEGIN!r} and {README_END!r} once each, in that order, "
+                         "around its results")
+    return text[:text.index(README_BEGIN)] + block + text[text.index(README_END) + len(README_END):]
+
+
 def run_rows(runs: list[dict]) -> pd.DataFrame:
     rows = []
     for run in runs:
@@ -137,6 +172,9 @@ def main(argv=None) -> int:
     parser.add_argument("--results", type=Path, default=None,
                         help="default data/results (data/retraining with --retraining)")
     parser.add_argument("--retraining", action="store_true", help="the retrained table in progress (its own head)")
+    parser.add_argument("--readme", type=Path, default=None,
+                        help="the README whose results block to rewrite (default: the project's README.md for "
+                             "data/results, none for other folders)")
     args = parser.parse_args(argv)
     results = args.results or ROOT / "data" / ("retraining" if args.retraining else "results")
     runs = load_runs(results)
@@ -158,6 +196,10 @@ def main(argv=None) -> int:
     path = results / "README.md"
     path.write_text("\n".join(parts))
     print(f"wrote {path}")
+    readme = args.readme or (ROOT / "README.md" if results.resolve() == (ROOT / "data" / "results").resolve() else None)
+    if readme is not None:
+        readme.write_text(replace_block(readme.read_text(), readme_results(runs), str(readme)))
+        print(f"wrote the results of {readme}")
     return 0
 
 

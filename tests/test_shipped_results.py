@@ -107,8 +107,17 @@ def test_the_results_readmes_are_what_their_script_writes(tmp_path, monkeypatch)
     shipped = ROOT / "data" / "results"
     copy = tmp_path / "results"
     shutil.copytree(shipped, copy, ignore=shutil.ignore_patterns("model.pt"))
-    script.main(["--results", str(copy)])
+    readme = tmp_path / "README.md"
+    readme.write_text((ROOT / "README.md").read_text())
+    script.main(["--results", str(copy), "--readme", str(readme)])
     assert (copy / "README.md").read_text() == (shipped / "README.md").read_text()
+    # the project README's results are the script's too, and nothing around them changes
+    assert readme.read_text() == (ROOT / "README.md").read_text()
+    block = script.readme_results(script.load_runs(shipped))
+    assert block in readme.read_text() and block.startswith(script.README_BEGIN) and block.endswith(script.README_END)
+    readme.write_text("no markers here")
+    with pytest.raises(SystemExit, match="must hold the lines"):
+        script.main(["--results", str(copy), "--readme", str(readme)])
     from drlurban.experiments import reproduce
 
     monkeypatch.setattr(reproduce, "study_choices", lambda results=None: {"ddqn_empty": "ddqn-empty-steer7",
