@@ -93,6 +93,14 @@ def test_reproduce_status_trains_nothing_and_lists_the_rows_waiting_for_their_st
     assert "0 of 8 jobs published, 0 in progress, 4 not started, 4 waits for sac_entropy" in out
     assert "sac-dense-s1 waits for sac_entropy" in " ".join(out.split()) and "td3-empty-s0 not started" in " ".join(out.split())
     assert not (tmp_path / "work").exists() and not (tmp_path / "results").exists()
+    # and what `reproduce` runs before them: the study's own runs (its runs in progress in runs/ablations)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs" / "ablations" / "sac-dense-vae_paper_alpha-s1").mkdir(parents=True)
+    (tmp_path / "runs" / "ablations" / "sac-dense-vae_paper_alpha-s1" / "CHECKPOINT").write_text("step-000060000-abc123\n")
+    main(["reproduce", "--status", "--only", "sac", "--ablations", str(tmp_path)])
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("before the rows that wait, the studies' runs (`python -m drlurban ablate --status --only "
+                           "sac_entropy` lists them): 0 of 6 jobs published, 1 in progress, 5 not started; ")
 
 
 def test_ablate_status_reads_the_studies_runs(tmp_path, capsys):

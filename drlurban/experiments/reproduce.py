@@ -254,11 +254,12 @@ def _status(args) -> int:
     of an unfinished study listed as waiting for it. Trains nothing."""
     from drlurban.experiments.sweep_status import format_status, sweep_status
 
-    choices, waiting = _choices(args), {}
+    choices, waiting, studies = _choices(args), {}, []
     try:
         try:
             jobs = plan(quick=args.quick, seeds=args.seeds, only=args.only, choices=choices)
         except StudyUnfinished as unfinished:  # its rows' names do not depend on the choice: list them
+            studies = unfinished.studies
             stand_in = {s: ablations.COMPARISONS[s][1][-1 if s == "perception" else 0] for s in unfinished.studies}
             jobs = plan(quick=args.quick, seeds=args.seeds, only=args.only, choices={**choices, **stand_in})
             pending = {(r.algo, r.variant): " and ".join(s for s in r.studies if s in unfinished.studies)
@@ -272,6 +273,12 @@ def _status(args) -> int:
     work = args.work / ("quick" if args.quick else "full")
     reference = () if args.quick else (args.ablations, Path("data/results"))
     print(format_status(*sweep_status(jobs, results, work, reference, workers=args.workers, waiting=waiting)))
+    if studies and not args.quick:  # what `reproduce` runs before the rows that wait
+        names = ",".join(studies)
+        _, lines = sweep_status(ablations.plan(only=names), args.ablations, Path("runs/ablations"), (Path("data/results"),),
+                                workers=args.workers)
+        print(f"\nbefore the rows that wait, the studies' runs (`python -m drlurban ablate --status --only {names}` "
+              f"lists them): {lines[0]}; " + (lines[2].split(", at the pace")[0] if len(lines) > 2 else "nothing to go"))
     return 0
 
 
