@@ -23,8 +23,8 @@ or as Ray tasks on a cluster (`--backend ray`, drlurban.experiments.ray_backend)
 publish the same files. A job's files are written into a staging folder and moved into
 place when complete, its summary last, so a half-written job is never read as finished,
 and finished jobs are skipped when the sweep is started again. An interrupted training
-resumes from its last checkpoint, and runs in progress go before new ones; a run that fails, or whose process dies, is reported with
-its log and tried once more. A published run or a checkpoint made with other settings than
+resumes from its last checkpoint, and runs in progress go before new ones; a run that
+fails, or whose process dies, is reported with its log and tried once more. A published run or a checkpoint made with other settings than
 its job's (an agent's default changed since) is neither skipped nor trained on: the runner
 stops and names the folders and settings (`check_settings`), and moves or deletes nothing.
 
