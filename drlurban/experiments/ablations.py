@@ -258,16 +258,22 @@ CHOICE_RULE = ("on the validation stream only, among the comparison's variants w
                "back to entrance), then to the paper's setting, then to the variant listed first")
 
 
+def finished_variants(table: pd.DataFrame, comparison: str, seeds: int = DEFAULT_SEEDS) -> dict:
+    """The rows of `table` (`summary_table()`'s) of the variants of `comparison` that have
+    `seeds` finished seeds on the validation stream, all at the variant's budget, by variant."""
+    if comparison not in COMPARISONS:
+        raise ValueError(f"unknown comparison {comparison!r}; accepted: {sorted(COMPARISONS)}")
+    rows = table[(table.get("comparison") == comparison) & (table.get("stream") == "validation")] if len(table) else table
+    budget = {v: VARIANTS[v].steps or DEFAULT_STEPS for v in COMPARISONS[comparison][1]}  # another budget's runs are not its seeds
+    return {r.variant: r for r in rows.itertuples() if r.seeds >= seeds and set(r.steps) == {budget[r.variant]}}
+
+
 def choose(table: pd.DataFrame, comparison: str, seeds: int = DEFAULT_SEEDS) -> str | None:
     """The variant of `comparison` that the ablations keep, by CHOICE_RULE (written before
     any test episode of the choice is read): `table` is `summary_table()`'s. None while some
     variant has fewer than `seeds` finished seeds on the validation stream, all at its budget."""
-    if comparison not in COMPARISONS:
-        raise ValueError(f"unknown comparison {comparison!r}; accepted: {sorted(COMPARISONS)}")
+    done = finished_variants(table, comparison, seeds)  # refuses an unknown comparison
     variants = COMPARISONS[comparison][1]
-    rows = table[(table.get("comparison") == comparison) & (table.get("stream") == "validation")] if len(table) else table
-    budget = {v: VARIANTS[v].steps or DEFAULT_STEPS for v in variants}  # runs of another budget are not its seeds
-    done = {r.variant: r for r in rows.itertuples() if r.seeds >= seeds and set(r.steps) == {budget[r.variant]}}
     if set(done) != set(variants):
         return None
     order = list(reversed(CHECKPOINTS))  # goal first, then desired exit back to entrance
@@ -311,9 +317,7 @@ def format_choices(table: pd.DataFrame) -> str:
         if chosen:
             verdict = f"keeps **{chosen}**" + (" (the paper's setting)" if chosen == COMPARISONS[comparison][1][0] else "")
         else:
-            budget = {v: VARIANTS[v].steps or DEFAULT_STEPS for v in COMPARISONS[comparison][1]}
-            done = {r["variant"] for _, r in group.iterrows()
-                    if r["seeds"] >= DEFAULT_SEEDS and set(r["steps"]) == {budget[r["variant"]]}}
+            done = finished_variants(table, comparison)
             short = [v for v in COMPARISONS[comparison][1] if v not in done]
             verdict = (f"no choice yet: {', '.join(short)} lack{'s' if len(short) == 1 else ''} finished seeds at "
                        f"{'its' if len(short) == 1 else 'their'} budget (each variant needs {DEFAULT_SEEDS})")
