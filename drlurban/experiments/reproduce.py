@@ -252,7 +252,7 @@ def _reproduce(args) -> int:
 def _status(args) -> int:
     """`reproduce --status`: where the plan stands (drlurban.experiments.sweep_status); the rows
     of an unfinished study listed as waiting for it. Trains nothing."""
-    from drlurban.experiments.sweep_status import format_status, sweep_status
+    from drlurban.experiments.sweep_status import format_status, sweep_status, to_go
 
     choices, waiting, studies = _choices(args), {}, []
     try:
@@ -275,10 +275,10 @@ def _status(args) -> int:
     print(format_status(*sweep_status(jobs, results, work, reference, workers=args.workers, waiting=waiting)))
     if studies and not args.quick:  # what `reproduce` runs before the rows that wait
         names = ",".join(studies)
-        _, lines = sweep_status(ablations.plan(only=names), args.ablations, Path("runs/ablations"), (Path("data/results"),),
-                                workers=args.workers)
+        table, lines = sweep_status(ablations.plan(only=names), args.ablations, Path("runs/ablations"),
+                                    (Path("data/results"),), workers=args.workers)
         print(f"\nbefore the rows that wait, the studies' runs (`python -m drlurban ablate --status --only {names}` "
-              f"lists them): {lines[0]}; " + (lines[2].split(", at the pace")[0] if len(lines) > 2 else "nothing to go"))
+              f"lists them): {lines[0]}; {to_go(table, args.workers)}")
     return 0
 
 

@@ -67,21 +67,35 @@ def job_status(jobs: list[Job], results: Path, work: Path, waiting: dict[str, st
     return pd.DataFrame(rows, columns=["name", "algo", "scenario", "state", "decisions", "steps", "train_hours"])
 
 
+def _per_group(results_folders: list[Path], measured) -> dict[tuple[str, str, int], tuple[float, int]]:
+    """(sum of amounts over sum of counts, runs measured) by (algo, scenario, budget) over the
+    finished runs under `results_folders`; `measured(summary, folder)` gives a run's (amount,
+    count), or None to leave it out."""
+    amounts, counts, runs = {}, {}, {}
+    for folder in results_folders:
+        for summary_path in sorted(Path(folder).glob("*/summary.json")):
+            summary = json.loads(summary_path.read_text())
+            job = summary.get("job") or {}
+            if not job.get("algo") or not job.get("steps"):
+                continue
+            value = measured(summary, summary_path.parent)
+            if value is None:
+                continue
+            key = (job["algo"], job["scenario"], int(job["steps"]))
+            amounts[key] = amounts.get(key, 0.0) + value[0]
+            counts[key] = counts.get(key, 0) + value[1]
+            runs[key] = runs.get(key, 0) + 1
+    return {key: (amounts[key] / counts[key], runs[key]) for key in amounts if counts[key]}
+
+
 def pace(results_folders: list[Path]) -> dict[tuple[str, str, int], tuple[float, int]]:
     """(seconds of training a decision, runs measured) by (algo, scenario, budget in decisions),
     over the finished runs (a summary.json and a progress.csv) under `results_folders`."""
-    seconds, decisions, runs = {}, {}, {}
-    for folder in results_folders:
-        for summary_path in sorted(Path(folder).glob("*/summary.json")):
-            job = json.loads(summary_path.read_text()).get("job") or {}
-            measured = _training_seconds(summary_path.parent / "progress.csv")
-            if not measured or not job.get("algo") or not job.get("steps") or measured[0] <= 0:
-                continue
-            key = (job["algo"], job["scenario"], int(job["steps"]))
-            seconds[key] = seconds.get(key, 0.0) + measured[1]
-            decisions[key] = decisions.get(key, 0) + measured[0]
-            runs[key] = runs.get(key, 0) + 1
-    return {key: (seconds[key] / decisions[key], runs[key]) for key in seconds}
+    def training(summary, folder):
+        measured = _training_seconds(folder / "progress.csv")
+        return (measured[1], measured[0]) if measured and measured[0] > 0 else None
+
+    return _per_group(results_folders, training)
 
 
 def episodes_to_score(job: Job) -> int:
@@ -106,18 +120,10 @@ def scoring_pace(results_folders: list[Path]) -> dict[tuple[str, str, int], tupl
     """(seconds of scoring an episode, runs measured) by (algo, scenario, budget), over the
     finished runs under `results_folders` whose summary records its scoring time
     (`score_seconds`: the runs published since it is recorded)."""
-    seconds, episodes, runs = {}, {}, {}
-    for folder in results_folders:
-        for summary_path in sorted(Path(folder).glob("*/summary.json")):
-            summary = json.loads(summary_path.read_text())
-            job = summary.get("job") or {}
-            if "score_seconds" not in summary or not job.get("algo") or not job.get("steps"):
-                continue
-            key = (job["algo"], job["scenario"], int(job["steps"]))
-            seconds[key] = seconds.get(key, 0.0) + float(summary["score_seconds"])
-            episodes[key] = episodes.get(key, 0) + episodes_scored(summary)
-            runs[key] = runs.get(key, 0) + 1
-    return {key: (seconds[key] / episodes[key], runs[key]) for key in seconds if episodes[key]}
+    def scoring(summary, folder):
+        return (float(summary["score_seconds"]), episodes_scored(summary)) if "score_seconds" in summary else None
+
+    return _per_group(results_folders, scoring)
 
 
 def _first_measured(measure, folders: tuple) -> dict:
@@ -155,15 +161,10 @@ def sweep_status(jobs: list[Job], results: Path, work: Path, reference: tuple[Pa
     unfinished = table[table.state != "published"]
     if len(unfinished):
         groups = sorted({(r.algo, r.scenario, r.steps) for r in unfinished.itertuples()})
-        train, score = unfinished["hours_to_go"].sum(), unfinished["score_hours"].sum()
-        partly = {name: " (some not counted)" if unfinished[name].isna().any() else "" for name in ("hours_to_go", "score_hours")}
-        if unfinished["hours_to_go"].isna().all() and unfinished["score_hours"].isna().all():
-            lines.append("to go: not estimated, no finished run measures these jobs' groups:")
-        else:
-            lines.append(f"to go: about {train + score:.1f} core-hours (about {(train + score) / workers:.1f} hours with "
-                         f"{workers} runs at a time): training {train:.1f}{partly['hours_to_go']}, scoring {score:.1f}"
-                         f"{partly['score_hours']}, at the pace of finished runs (an estimate: it depends on the machine "
-                         "and on what else runs):")
+        summary = to_go(table, workers)
+        lines.append(summary + (":" if summary.startswith("to go: not estimated") else
+                                ", at the pace of finished runs (an estimate: it depends on the machine and on what else "
+                                "runs):"))
         for key in groups:
             group = f"  {key[0]} on {key[1]}, {key[2]:,} decisions: "
             if key in rates:
@@ -178,6 +179,21 @@ def sweep_status(jobs: list[Job], results: Path, work: Path, reference: tuple[Pa
                 scored = "scoring not counted (no run that recorded its scoring time)"
             lines.append(group + training + "; " + scored)
     return table, lines
+
+
+def to_go(table: pd.DataFrame, workers: int = 2) -> str:
+    """One line on what `sweep_status`'s table has still to go: the core-hours of training and
+    scoring of its unfinished jobs (and the wall-clock with `workers` runs at a time), or that
+    nothing measures them."""
+    unfinished = table[table.state != "published"]
+    if unfinished.empty:
+        return "nothing to go"
+    if unfinished["hours_to_go"].isna().all() and unfinished["score_hours"].isna().all():
+        return "to go: not estimated, no finished run measures these jobs' groups"
+    train, score = unfinished["hours_to_go"].sum(), unfinished["score_hours"].sum()
+    partly = {name: " (some not counted)" if unfinished[name].isna().any() else "" for name in ("hours_to_go", "score_hours")}
+    return (f"to go: about {train + score:.1f} core-hours (about {(train + score) / workers:.1f} hours with {workers} runs "
+            f"at a time): training {train:.1f}{partly['hours_to_go']}, scoring {score:.1f}{partly['score_hours']}")
 
 
 def format_status(table: pd.DataFrame, lines: list[str]) -> str:
