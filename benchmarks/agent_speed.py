@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+import record
 from drlurban.agents import DDQN, SAC, SAC2019, TD3, DDQNConfig, ReplayBuffer, SACConfig, TD3Config
 
 OBS, ACT, BATCH = 64, 2, 256
@@ -112,7 +113,13 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--fill", type=int, default=10_000, help="transitions in the buffers")
+    record.add_argument(p)
     args = p.parse_args()
+    with record.recording(args, "agent_speed") as run:
+        measure(args, run)
+
+
+def measure(args: argparse.Namespace, run: record.Run) -> None:
     torch.set_num_threads(args.threads)
     sac_arch, td3_arch = (256, 128, 64, 32), (64, 200, 20)
     fns = {
@@ -127,13 +134,16 @@ def main() -> None:
     }
     cpu, wall = rates(fns, args.updates, args.repeats)
     print(f"torch {torch.__version__}, {args.threads} thread(s), batch {BATCH}, best of {args.repeats} x {args.updates} updates")
-    for name, mine, theirs in [("SAC 2019 vs SB3 SAC", "sac2019", "sb3_sac"),
-                               ("SAC 2018 (paper) vs SB3 SAC", "sac2018", "sb3_sac"),
-                               ("TD3 vs SB3 TD3", "td3", "sb3_td3"),
-                               ("DDQN vs SB3 DQN", "ddqn", "sb3_dqn"),
-                               ("DDQN, Huber+clip vs square", "ddqn", "ddqn_mse")]:
+    pairs = [("SAC 2019 vs SB3 SAC", "sac2019", "sb3_sac"),
+             ("SAC 2018 (paper) vs SB3 SAC", "sac2018", "sb3_sac"),
+             ("TD3 vs SB3 TD3", "td3", "sb3_td3"),
+             ("DDQN vs SB3 DQN", "ddqn", "sb3_dqn"),
+             ("DDQN, Huber+clip vs square", "ddqn", "ddqn_mse")]
+    for name, mine, theirs in pairs:
         print(f"{name:28s} CPU time: {mine} {cpu[mine]:7.1f} upd/s  {theirs} {cpu[theirs]:7.1f} upd/s  ratio {cpu[mine] / cpu[theirs]:5.2f}x"
               f"   | wall: ratio {wall[mine] / wall[theirs]:5.2f}x")
+    run.headline(f"gradient updates per CPU second, ours against Stable-Baselines3's at the same sizes, {args.threads} "
+                 "thread(s): " + ", ".join(f"{name} {cpu[mine] / cpu[theirs]:.2f}x" for name, mine, theirs in pairs))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ import sys
 import time
 
 import numpy as np
+import record
 
 from drlurban.task.controller import RouteFollower
 from drlurban.task.env import RoundaboutTask
@@ -100,7 +101,13 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--max-steps", type=int, default=100, help="decisions per episode at most")
     parser.add_argument("--first-seed", type=int, default=0)
+    record.add_argument(parser)
     args = parser.parse_args()
+    with record.recording(args, "check_fastsim_exact") as run:
+        return compare(args, run)
+
+
+def compare(args: argparse.Namespace, run: record.Run) -> int:
     print(f"{args.episodes} episodes per scene and action style, at most {args.max_steps} decisions each")
     header = (
         f"{'scene':>13} {'actions':>10} | {'episodes':>8} {'decisions':>9} {'ticks':>6} "
@@ -109,6 +116,7 @@ def main() -> int:
     print(header)
     print("-" * len(header))
     failures = 0
+    episodes = 0
     start = time.perf_counter()
     for scene in SCENES:
         for style in STYLES:
@@ -125,12 +133,15 @@ def main() -> int:
             ends_text = ", ".join(f"{k} {v}" for k, v in sorted(ends.items()))
             bad = [o for o in outcomes if o["difference"] is not None]
             failures += len(bad)
+            episodes += len(outcomes)
             print(
                 f"{scene:>13} {style:>10} | {len(outcomes):>8} {steps:>9} {ticks:>6} {vehicles:>8.1f} | "
                 f"{ends_text:<42} | {'yes' if not bad else 'NO: ' + bad[0]['difference']}"
             )
     print(f"all episodes identical: {'yes' if failures == 0 else f'NO ({failures} episodes differ)'}"
           f" ({time.perf_counter() - start:.0f} s)")
+    run.headline(f"{episodes} task episodes (at most {args.max_steps} decisions each) in the fast and the stock "
+                 f"simulation: {'every observation, reward, termination and info equal (==)' if failures == 0 else f'{failures} differ'}")
     return 1 if failures else 0
 
 

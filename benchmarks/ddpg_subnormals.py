@@ -27,6 +27,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+import record
 from drlurban.agents import DDPG, make_config
 
 IMAGE = gym.spaces.Box(0, 255, (64, 64, 3), np.uint8)
@@ -62,9 +63,15 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--updates", type=int, default=20, help="updates a round (default 20)")
     p.add_argument("--repeats", type=int, default=5, help="rounds (default 5)")
     p.add_argument("--share", type=float, default=0.2, help="share of the critic's weights made subnormal (default 0.2)")
+    record.add_argument(p)
     args = p.parse_args(argv)
     if not 0.0 <= args.share <= 1.0:
         p.error(f"--share must lie in [0, 1], got {args.share}")
+    with record.recording(args, "ddpg_subnormals", argv=argv) as run:
+        measure(args, run)
+
+
+def measure(args: argparse.Namespace, run: record.Run) -> None:
     torch.set_num_threads(1)
 
     flushed = agent_with_subnormal_critic(args.share)
@@ -82,6 +89,8 @@ def main(argv: list[str] | None = None) -> None:
     for name, rate in best.items():
         print(f"  {name:18s} {rate:7.1f} updates/s")
     print(f"  ratio ours / reference: {best['flushed (ours)'] / best['kept (reference)']:.1f}")
+    run.headline(f"DDPG's update with subnormals flushed against kept, {args.share:.0%} of the critic's weights "
+                 f"subnormal: {best['flushed (ours)'] / best['kept (reference)']:.1f}x the updates per CPU second")
 
 
 if __name__ == "__main__":

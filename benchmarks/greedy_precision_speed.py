@@ -24,6 +24,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+import record
+
 import drlurban  # noqa: F401  (registers the env)
 from drlurban.agents.algorithms import ALGOS, make_config
 from drlurban.agents.envs import env_factory, prepare
@@ -58,10 +60,17 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--calls", type=int, default=200)
     parser.add_argument("--threads", type=int, default=1)
+    record.add_argument(parser)
     args = parser.parse_args(argv)
+    with record.recording(args, "greedy_precision_speed", argv=argv) as run:
+        measure(args, run)
+
+
+def measure(args: argparse.Namespace, run: record.Run) -> None:
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s), CPU capability {torch.backends.cpu.get_cpu_capability()}; "
           f"median of {args.repeats} rounds of {args.calls} calls")
+    costs = []
     for name, single, double in pieces():
         single(), double()  # the float64 copy of an agent's network is made at its first greedy action
         times = {"float32": [], "float64": []}
@@ -71,6 +80,8 @@ def main(argv=None) -> None:
         t32, t64 = (statistics.median(times[p]) for p in ("float32", "float64"))
         print(f"{name:26s} float32 {t32 * 1e3:7.3f} ms  float64 {t64 * 1e3:7.3f} ms  ratio {t64 / t32:5.2f}x"
               f"  (+{(t64 - t32) * 1e3:.3f} ms a call)")
+        costs.append(f"{name} {t64 / t32:.2f}x (+{(t64 - t32) * 1e3:.3f} ms)")
+    run.headline("float64 against float32, median time a call: " + ", ".join(costs))
 
 
 if __name__ == "__main__":

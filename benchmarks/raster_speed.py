@@ -26,6 +26,7 @@ import time
 import cv2
 import gymnasium as gym
 import numpy as np
+import record
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -64,7 +65,13 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None, help="cv2.setNumThreads (default: cv2's own)")
+    record.add_argument(parser)
     args = parser.parse_args()
+    with record.recording(args, "raster_speed") as run:
+        measure(args, run)
+
+
+def measure(args: argparse.Namespace, run: record.Run) -> None:
     if args.threads is not None:
         cv2.setNumThreads(args.threads)
 
@@ -140,6 +147,11 @@ def main() -> None:
     for ours, theirs in ((names[0], names[5]), (names[0], names[4]), (names[1], names[7])):
         print(f"  ratio {theirs.split(',')[0].replace('highway-env ', '')} / {ours.split(' (')[0]}"
               f" [{theirs.split(', ')[1]}]: {medians[theirs] / medians[ours]:.1f}x")
+    run.headline(f"bird-view 64 x 64 {medians[names[0]]:.2f} ms a frame (median), highway-env's GrayscaleObservation "
+                 f"64 x 64 {medians[names[5]]:.2f} ms on our dense scene ({medians[names[5]] / medians[names[0]]:.0f}x) and "
+                 f"{medians[names[4]]:.2f} ms on stock roundabout-v1 ({medians[names[4]] / medians[names[0]]:.0f}x); "
+                 f"at 256 x 256 {medians[names[1]]:.2f} ms against {medians[names[7]]:.2f} ms; "
+                 f"front view {medians[names[3]]:.2f} ms")
 
 
 if __name__ == "__main__":

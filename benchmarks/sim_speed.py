@@ -17,6 +17,8 @@ import argparse
 import statistics
 import time
 
+import record
+
 from drlurban.sim import lockstep as simcheck
 from drlurban.sim.fast import FAST
 from drlurban.sim.scene import STOCK
@@ -58,7 +60,13 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--ticks", type=int, default=300)
     parser.add_argument("--style", default="follower", choices=simcheck.ACTION_STYLES)
+    record.add_argument(parser)
     args = parser.parse_args()
+    with record.recording(args, "sim_speed") as run:
+        measure(args, run)
+
+
+def measure(args: argparse.Namespace, run: record.Run) -> None:
     ticks = args.ticks - args.ticks % simcheck.FRAME_SKIP
     print(f"{args.seeds} seeds x {ticks} ticks per density, ego actions: {args.style}")
     header = (
@@ -68,6 +76,7 @@ def main() -> None:
     print(header)
     print("-" * len(header))
     all_identical = True
+    speedups = []
     for count in args.counts:
         runs = [run_pair(seed, count, ticks, args.style) for seed in range(args.seeds)]
         stock = sum(r["stock"] for r in runs)
@@ -77,6 +86,7 @@ def main() -> None:
         identical = all(r["identical"] for r in runs)
         all_identical &= identical
         vehicles = statistics.mean(r["vehicles"] for r in runs)
+        speedups.append(f"{statistics.median(ratios):.1f}x with {count} other vehicles")
         print(
             f"{count:>4} {vehicles:>8.1f} | {total / stock:>13.1f} "
             f"{total / stock / simcheck.FRAME_SKIP:>11.1f} | {total / fast:>12.1f} "
@@ -85,6 +95,9 @@ def main() -> None:
             f"{'':>7} | {'yes' if identical else 'NO'}"
         )
     print(f"every compared step identical: {'yes' if all_identical else 'NO'}")
+    run.headline(f"the fast simulation against stock highway-env, median over {args.seeds} seeds: "
+                 f"{', '.join(speedups)}; every compared tick "
+                 f"{'identical (==)' if all_identical else 'NOT identical'}")
 
 
 if __name__ == "__main__":

@@ -40,6 +40,8 @@ import time
 import numpy as np
 import torch
 
+import record
+
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from drlurban.vae.model import VAE  # noqa: E402
@@ -95,13 +97,20 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3, help="training steps per timing")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--gradients", default=None, metavar="WEIGHTS", help="a trained VAE: compare bf16 and fp32 gradients")
+    record.add_argument(parser)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.gradients:
         if not args.data:
             raise SystemExit("--gradients needs --data (real bird-views)")
-        compare_gradients(args)
+        with record.recording(args, "vae_speed_gradients") as run:
+            compare_gradients(args, run)
         return
+    with record.recording(args, "vae_speed") as run:
+        measure(args, run)
+
+
+def measure(args: argparse.Namespace, run: record.Run) -> None:
     batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
     precisions = [p.strip() for p in args.precisions.split(",")]
     unknown = [p for p in precisions if p not in PRECISIONS]
@@ -144,9 +153,13 @@ def main() -> None:
         print(f"  {precision:30s} batch {batch:4d}: {statistics.median(wall):6.0f} img/s ({min(wall):.0f}-{max(wall):.0f}) "
               f"x{statistics.median(wall) / base[0]:.2f}  |  {statistics.median(cpu):6.0f} img/CPU-s "
               f"x{statistics.median(cpu) / base[1]:.2f}")
+    at_default = [(precision, statistics.median(t[1] for t in times) / base[1])
+                  for (precision, batch), (*_, times) in runs.items() if batch == BASELINE[1]]
+    run.headline(f"VAE training step at batch {BASELINE[1]}, images per CPU second against {BASELINE[0]}: "
+                 + ", ".join(f"{precision} x{ratio:.2f}" for precision, ratio in at_default))
 
 
-def compare_gradients(args, batch: int = 128) -> None:
+def compare_gradients(args, run: record.Run, batch: int = 128) -> None:
     from drlurban.vae.model import load_weights, loss_terms
     from drlurban.vae.training import as_float_batch
 
@@ -169,8 +182,12 @@ def compare_gradients(args, batch: int = 128) -> None:
     for key in ("loss", "kl", "nll"):
         print(f"  {key:4s} fp32 {loss32[key]:10.2f}  bf16 {loss16[key]:10.2f}  "
               f"relative difference {abs(loss16[key] - loss32[key]) / abs(loss32[key]):.2e}")
-    print(f"  gradient cosine, all weights: {torch.nn.functional.cosine_similarity(a, b, dim=0).item():.5f}; "
+    cosine = torch.nn.functional.cosine_similarity(a, b, dim=0).item()
+    print(f"  gradient cosine, all weights: {cosine:.5f}; "
           f"lowest per tensor: {cosines[worst]:.5f} ({worst}); norm bf16 / fp32: {b.norm().item() / a.norm().item():.4f}")
+    run.headline(f"one bf16 step against the float32 one on {batch} real bird-views: loss relative difference "
+                 f"{abs(loss16['loss'] - loss32['loss']) / abs(loss32['loss']):.1e}, gradient cosine {cosine:.5f} "
+                 f"(lowest per weight tensor {cosines[worst]:.5f})")
 
 
 if __name__ == "__main__":

@@ -27,11 +27,11 @@ Lillicrap et al. stacked 3 frames with an action repeat of 3; the task env repea
 action 4 frames (frame skip) and returns one frame, which we feed as is.
 
 Speed: the critic's L2 weight decay shrinks the weights that get no gradient (those of dead
-units) until they are subnormal floats (below 1.2e-38), and CPU arithmetic on subnormals is
-many times slower (how much: the README's agents section, from
-`benchmarks/ddpg_subnormals.py`). `update` therefore runs with subnormals flushed to zero
-(`torch.set_flush_denormal`, for the calling thread; with one torch thread that is every
-operation of the update), which changes no value of 1.2e-38 or more.
+units) until they are subnormal floats (below 1.2e-38), and on some CPUs arithmetic on
+subnormals is many times slower (how much: `benchmarks/ddpg_subnormals.py`, whose last
+recorded run is `benchmarks/results/ddpg_subnormals.md`). `update` therefore runs with
+subnormals flushed to zero (`torch.set_flush_denormal`, for the calling thread; with one torch
+thread that is every operation of the update), which changes no value of 1.2e-38 or more.
 """
 
 from __future__ import annotations

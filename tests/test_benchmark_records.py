@@ -1,0 +1,94 @@
+"""The benchmarks' records: `--record` writes what a run printed, with its conditions, and the
+index of `benchmarks/results/` is what the records say (the docs quote the index, not figures of their own)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+BENCHMARKS = ROOT / "benchmarks"
+
+
+def load_record():
+    spec = importlib.util.spec_from_file_location("record", BENCHMARKS / "record.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+record = load_record()
+SCRIPTS = sorted(p for p in BENCHMARKS.glob("*.py") if p.name != "record.py")
+
+
+def fake_benchmark(tmp_path, argv, fail=False):
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--n", type=int, default=3)
+    record.add_argument(parser)
+    args = parser.parse_args(argv)
+    with record.recording(args, "toy_speed", results=tmp_path, argv=argv) as run:
+        print(f"{args.n} things at 12.5 things/s")
+        if fail:
+            raise RuntimeError("the benchmark broke")
+        run.headline(f"ours   {args.n}x the\n reference")
+
+
+def test_without_record_a_run_prints_and_writes_nothing(tmp_path, capsys):
+    fake_benchmark(tmp_path, [])
+    assert capsys.readouterr().out == "3 things at 12.5 things/s\nheadline: ours 3x the reference\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_recorded_run_keeps_its_output_command_conditions_and_headline(tmp_path, capsys):
+    fake_benchmark(tmp_path, ["--n", "4", "--record"])
+    out = capsys.readouterr().out
+    assert out.startswith("4 things at 12.5 things/s\nheadline: ours 4x the reference\n")  # still printed
+    text = (tmp_path / "toy_speed.md").read_text()
+    fields, headlines = record.read_record(tmp_path / "toy_speed.md")
+    assert fields["command"] == "python benchmarks/toy_speed.py --n 4 --record"
+    assert re.fullmatch(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", fields["date"])
+    assert re.fullmatch(r"[\d.]+ at the start, [\d.]+ at the end", fields["load average (1 min)"])
+    assert fields["CPU"].endswith(" cores") and "torch " in fields["versions"]
+    assert headlines == ["ours 4x the reference"]
+    assert "```\n4 things at 12.5 things/s\nheadline: ours 4x the reference\n```" in text
+    index = (tmp_path / "README.md").read_text()
+    assert "## [toy_speed](toy_speed.md)\n\n- ours 4x the reference\n" in index
+    assert fields["CPU"] in index and fields["date"] in index
+
+
+def test_a_run_that_fails_writes_no_record(tmp_path):
+    with pytest.raises(RuntimeError, match="the benchmark broke"):
+        fake_benchmark(tmp_path, ["--record"], fail=True)
+    assert list(tmp_path.iterdir()) == []
+    assert sys.stdout is not None and not isinstance(sys.stdout, record._Tee)
+
+
+def test_a_file_that_is_not_a_record_is_refused(tmp_path):
+    (tmp_path / "notes.md").write_text("# some notes\n")
+    with pytest.raises(ValueError, match=r"notes.md is not a benchmark record: no command, date"):
+        record.format_index(tmp_path)
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
+def test_every_benchmark_takes_record_and_has_a_record(script):
+    source = script.read_text()
+    assert "record.add_argument(" in source and "record.recording(" in source and ".headline(" in source
+    names = re.findall(r'record\.recording\(args, "(\w+)"', source)
+    assert names and all((record.RESULTS / f"{name}.md").is_file() for name in names), (
+        f"no record of {names}: run `python benchmarks/{script.name} --record`")
+
+
+def test_the_index_is_what_the_records_say():
+    assert (record.RESULTS / record.INDEX).read_text() == record.format_index()
+
+
+def test_the_docs_point_at_the_records_for_speed_figures():
+    readme = (ROOT / "README.md").read_text()
+    assert "benchmarks/results/README.md" in readme
+    for script in SCRIPTS:
+        assert f"benchmarks/{script.name}" in readme, f"the README does not name {script.name}"
