@@ -73,7 +73,11 @@ class Run:
 
 
 def cpu_name() -> str:
-    """The CPU's model name (from /proc/cpuinfo where there is one) and the cores this process may use."""
+    """The CPU's model name (from /proc/cpuinfo where there is one), the cores this process may
+    use, and the widest vector instructions torch uses on it (AVX2, AVX512, ...: whether bf16
+    or float64 pays depends on them)."""
+    import torch
+
     name = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -83,7 +87,7 @@ def cpu_name() -> str:
     except OSError:
         pass
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return f"{name}, {cores} cores"
+    return f"{name}, {cores} cores, torch {torch.backends.cpu.get_cpu_capability()}"
 
 
 def commit() -> str:

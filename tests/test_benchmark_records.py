@@ -53,7 +53,7 @@ def test_a_recorded_run_keeps_its_output_command_conditions_and_headline(tmp_pat
     assert fields["command"] == "python benchmarks/toy_speed.py --n 4 --record"
     assert re.fullmatch(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", fields["date"])
     assert re.fullmatch(r"[\d.]+ at the start, [\d.]+ at the end", fields["load average (1 min)"])
-    assert fields["CPU"].endswith(" cores") and "torch " in fields["versions"]
+    assert re.search(r", \d+ cores, torch \w+$", fields["CPU"]) and "torch " in fields["versions"]
     assert headlines == ["ours 4x the reference"]
     assert "```\n4 things at 12.5 things/s\nheadline: ours 4x the reference\n```" in text
     index = (tmp_path / "README.md").read_text()
