@@ -18,19 +18,16 @@ from __future__ import annotations
 
 import argparse
 import io
-import os
-import platform
 import re
-import subprocess
 import sys
 import time
 from contextlib import contextmanager
-from importlib import metadata
 from pathlib import Path
+
+from drlurban.experiments import machine
 
 RESULTS = Path(__file__).resolve().parent / "results"
 INDEX = "README.md"
-PACKAGES = ("torch", "numpy", "highway-env", "gymnasium", "opencv-python-headless", "stable-baselines3")
 FIELDS = ("command", "date", "commit", "CPU", "load average (1 min)", "versions")
 
 
@@ -70,47 +67,6 @@ class Run:
             raise ValueError("a benchmark's headline must not be empty")
         self.headlines.append(text)
         print(f"headline: {text}")
-
-
-def cpu_name() -> str:
-    """The CPU's model name (from /proc/cpuinfo where there is one), the cores this process may
-    use, and the widest vector instructions torch uses on it (AVX2, AVX512, ...: whether bf16
-    or float64 pays depends on them)."""
-    import torch
-
-    name = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return f"{name}, {cores} cores, torch {torch.backends.cpu.get_cpu_capability()}"
-
-
-def commit() -> str:
-    """The repository's commit, marked when the working tree differs from it."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
-                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
-    return f"{head} with uncommitted changes" if dirty else head
-
-
-def versions() -> str:
-    found = [f"python {platform.python_version()}"]
-    for package in PACKAGES:
-        try:
-            found.append(f"{package} {metadata.version(package)}")
-        except metadata.PackageNotFoundError:
-            pass
-    return ", ".join(found)
 
 
 def format_record(name: str, fields: dict[str, str], headlines: list[str], output: str) -> str:
@@ -156,7 +112,7 @@ def recording(args: argparse.Namespace, name: str, results: Path = RESULTS, argv
         yield run
         return
     argv = sys.argv[1:] if argv is None else argv
-    start_load, started = os.getloadavg()[0], time.time()
+    start_load, started = machine.load(), time.time()
     tee = _Tee(sys.stdout)
     sys.stdout = tee
     try:
@@ -166,10 +122,10 @@ def recording(args: argparse.Namespace, name: str, results: Path = RESULTS, argv
     fields = {
         "command": " ".join(["python", f"benchmarks/{name}.py", *argv]),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(started)),
-        "commit": commit(),
-        "CPU": cpu_name(),
-        "load average (1 min)": f"{start_load:.2f} at the start, {os.getloadavg()[0]:.2f} at the end",
-        "versions": versions(),
+        "commit": machine.commit(),
+        "CPU": machine.cpu_name(),
+        "load average (1 min)": f"{start_load:.2f} at the start, {machine.load():.2f} at the end",
+        "versions": machine.versions(),
     }
     results.mkdir(parents=True, exist_ok=True)
     path = results / f"{name}.md"

@@ -34,6 +34,20 @@ def test_seven_assignments_each_handed_out():
         assert config.startswith("# ASSIGNMENT CONFIG") and f"name: {name}\n" in config, name
 
 
+def test_the_timings_are_written_for_every_assignment():
+    """The instructor guide's timings come from `make_assignments.py --record`, one row an assignment."""
+    text = make_assignments.TIMINGS.read_text()
+    assert text.startswith("# Assignment timings\n\nWritten by `python scripts/make_assignments.py --record` (")
+    rows = re.findall(r"^\| `(\w+)` \| (\d+) \| (\d+) \|$", text, flags=re.M)
+    assert [name for name, *_ in rows] == NAMES, "run python scripts/make_assignments.py --record"
+    assert "timings.md" in (make_assignments.ASSIGNMENTS / "README.md").read_text()
+    fields = {"command": "python scripts/make_assignments.py --record", "date": "2026-01-01 00:00 UTC",
+              "commit": "abc1234", "CPU": "a CPU, 2 cores, torch AVX2", "load": "0.10 at the start, 1.00 at the end"}
+    written = make_assignments.format_timings([("00_task_reward", 31.4, 20.6)], fields)
+    assert "commit abc1234) on a CPU, 2 cores, torch AVX2;\nload average 0.10 at the start" in written
+    assert written.endswith("| `00_task_reward` | 31 | 21 |\n")
+
+
 def test_nbmake_leaves_the_assignments_alone():
     collected = subprocess.run(
         [sys.executable, "-m", "pytest", "--collect-only", "-q", "notebooks"],
@@ -70,12 +84,7 @@ def test_student_notebook_is_up_to_date(made):
 @pytest.mark.slow
 def test_unfilled_student_notebook_fails_readably(made, tmp_path):
     name, out = made
-    graded = subprocess.run(
-        [sys.executable, "-m", "otter", "run", "--no-logo", "-o", str(tmp_path),
-         "-a", str(out / "autograder" / name / f"{name}-autograder.zip"),
-         str(make_assignments.ASSIGNMENTS / "student" / name / f"{name}.ipynb")],
-        env=ENV, capture_output=True, text=True,
-    )
+    graded = make_assignments.grade(name, out, tmp_path)
     assert graded.returncode == 0 and "Traceback" not in graded.stdout + graded.stderr, graded.stdout + graded.stderr
     results = json.loads((tmp_path / "results.json").read_text())
     questions = [t for t in results["tests"] if t["name"] != "Public Tests"]
