@@ -112,7 +112,7 @@ def recording(args: argparse.Namespace, name: str, results: Path = RESULTS, argv
         yield run
         return
     argv = sys.argv[1:] if argv is None else argv
-    start_load, started = machine.load(), time.time()
+    start_load, started, code = machine.load(), time.time(), machine.commit()
     tee = _Tee(sys.stdout)
     sys.stdout = tee
     try:
@@ -122,7 +122,7 @@ def recording(args: argparse.Namespace, name: str, results: Path = RESULTS, argv
     fields = {
         "command": " ".join(["python", f"benchmarks/{name}.py", *argv]),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(started)),
-        "commit": machine.commit(),
+        "commit": code,
         "CPU": machine.cpu_name(),
         "load average (1 min)": f"{start_load:.2f} at the start, {machine.load():.2f} at the end",
         "versions": machine.versions(),

@@ -119,7 +119,7 @@ def format_timings(rows: list[tuple[str, float, float]], fields: dict[str, str])
 
 def record(names: list[str], out: Path, run_tests: bool) -> None:
     """Make `names` under `out`, timing each with a grading of its unfilled student notebook; write TIMINGS."""
-    start_load, started = machine.load(), time.time()
+    start_load, started, code = machine.load(), time.time(), machine.commit()
     rows = []
     for name in names:
         begin = time.perf_counter()
@@ -136,7 +136,7 @@ def record(names: list[str], out: Path, run_tests: bool) -> None:
     fields = {
         "command": " ".join(["python", "scripts/make_assignments.py", *sys.argv[1:]]),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(started)),
-        "commit": machine.commit(), "CPU": machine.cpu_name(),
+        "commit": code, "CPU": machine.cpu_name(),
         "load": f"{start_load:.2f} at the start, {machine.load():.2f} at the end",
     }
     TIMINGS.write_text(format_timings(rows, fields))
