@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 
 import drlurban  # noqa: F401  (registers the env)
-from drlurban.experiments.ablations import (COMPARISONS, VARIANTS, format_summary, missing_inputs, plan, summary_table,
-                                           variant_key)
+from drlurban.experiments.ablations import (COMPARISONS, RESULTS, VARIANTS, choose, format_summary, missing_inputs, plan,
+                                           study_scenario, summary_table, variant_key)
 from drlurban.task.reward import default_reward_config, reward_terms
 from drlurban.task.vocabulary import CHECKPOINTS
 from drlurban.vae.model import DEFAULT_WEIGHTS, resolve_weights
@@ -162,7 +162,6 @@ def test_ddqn_empty_study_varies_one_setting_each_on_the_empty_roundabout():
 
 
 def test_choose_keeps_the_best_goal_share_on_validation_ties_going_back_through_the_checkpoints(tmp_path):
-    from drlurban.experiments.ablations import choose
 
     variants = COMPARISONS["ddqn_empty"][1]
     for i, name in enumerate(variants):
@@ -185,7 +184,6 @@ def test_choose_keeps_the_best_goal_share_on_validation_ties_going_back_through_
 
 
 def test_choose_ties_shares_that_differ_in_their_last_bit_and_breaks_ties_by_the_rule():
-    from drlurban.experiments.ablations import choose
 
     def row(variant, goal, desired_exit=0.5):
         shares = {name: 0.9 for name in CHECKPOINTS} | {"desired_exit": desired_exit, "goal": goal}
@@ -241,14 +239,31 @@ def test_the_written_summary_names_each_choice_with_the_goal_share_of_every_seed
     assert summary.loc["sac-base", "seed_list"] == "0;1;2" and summary.loc["sac-base", "seed_goal"] == "0.3000;1.0000;0.0000"
 
 
-def test_ddqn_discount_study_sets_gamma_alone_on_dense_traffic_and_the_paper_budget_vae():
-    jobs = plan(only="ddqn_discount")
-    assert [j.name for j in jobs] == [f"ddqn-dense-{v}-s{s}" for v in ("vae_paper", "vae_paper_gamma099") for s in range(3)]
+def test_ddqn_dense_study_runs_on_dense_traffic_and_the_paper_budget_vae():
+    jobs = plan(only="ddqn_dense")
+    variants = ("vae_paper", "vae_paper_kappa02", "vae_paper_kappa02_gamma099")
+    assert [j.name for j in jobs] == [f"ddqn-dense-{v}-s{s}" for v in variants for s in range(3)]
     assert {j.steps for j in jobs} == {200_000} and {j.stream for j in jobs} == {"validation"}
     by_variant = {j.variant: j for j in jobs if j.seed == 0}
     latent = {"observation_config": {"vae": "data/vae-paper/vae.pt"}}
-    assert by_variant["vae_paper"].env_config == by_variant["vae_paper_gamma099"].env_config == latent
-    assert by_variant["vae_paper"].overrides == {} and by_variant["vae_paper_gamma099"].overrides == {"gamma": 0.99}
+    assert all(by_variant[v].env_config == latent for v in variants)
+    assert [by_variant[v].overrides for v in variants] == [{}, {"temperature": 0.2}, {"temperature": 0.2, "gamma": 0.99}]
+    assert study_scenario("ddqn_dense") == "dense" and study_scenario("ddqn_empty") == "empty"
+    with pytest.raises(ValueError, match="unknown comparison 'ddqn'"):
+        study_scenario("ddqn")
     from drlurban.agents.ddqn import DDQNConfig
 
-    assert DDQNConfig().gamma == 0.95  # the base variant discounts with the agent's default
+    assert DDQNConfig().gamma == 0.95 and DDQNConfig().temperature == 1.0  # the paper-faithful variant: the defaults
+
+
+def test_ddqn_dense_builds_on_the_empty_study_s_choice():
+    """The dense study's candidates carry what `ddqn_empty` kept on the validation stream, so the
+    plan's DDQN runs on dense traffic run a combination scored there."""
+    kept = choose(summary_table(RESULTS), "ddqn_empty")
+    assert kept == "ddqn-empty-kappa02"
+    empty = VARIANTS[kept]
+    for name in ("ddqn-vae_paper_kappa02", "ddqn-vae_paper_kappa02_gamma099"):
+        dense = VARIANTS[name]
+        assert {k: dense.agent_config[k] for k in empty.agent_config} == empty.agent_config
+        assert {k: v for k, v in dense.env_config.items() if k != "observation_config"} == \
+            {k: v for k, v in empty.env_config.items() if k != "observation_config"}

@@ -20,7 +20,7 @@ from drlurban.experiments.jobs import (Job, RunFailed, SettingsChanged, candidat
                                       settings_changes)
 from drlurban.experiments.local_runner import LocalRunner
 from drlurban.experiments import reproduce
-from drlurban.experiments.reproduce import (EMPTY_SEEDS, PLAN_PRECISION, PLAN_SEEDS, PLAN_VAE, TEST_EPISODES,
+from drlurban.experiments.reproduce import (EMPTY_SEEDS, PLAN_PRECISION, PLAN_SEEDS, PLAN_VAE, ROWS, TEST_EPISODES,
                                             StudyUnfinished, plan)
 from drlurban.experiments.runners import make_runner
 from drlurban.experiments.run_log import log_path
@@ -191,7 +191,7 @@ def test_a_run_scored_on_another_stream_is_not_published_for_the_job(tmp_path):
 
 
 CHOSEN = {"ddqn_empty": "ddqn-empty-kappa02", "perception": "sac-vae_paper_motion", "sac_entropy": "sac-vae_paper",
-          "ddqn_discount": "ddqn-vae_paper"}
+          "ddqn_dense": "ddqn-vae_paper_kappa02"}
 
 
 def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
@@ -214,7 +214,7 @@ def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
         assert job.env_config.get("observation_config", {}).get("precision") == (None if job.algo == "ddpg" else "float64")
         assert job.env_kwargs()["observation"] == ("front" if job.algo == "ddpg" else "latent")
     ddqn = [job for job in jobs if job.algo == "ddqn"]
-    assert all(job.overrides == {"temperature": 0.2, **F64} for job in ddqn)  # the study's choice, dense and empty alike
+    assert all(job.overrides == {"temperature": 0.2, **F64} for job in ddqn)  # each scenario's study kept kappa 0.2
     motion = [job for job in jobs if job.variant == "motion"]
     assert len(motion) == PLAN_SEEDS and all(job.env_config["observation_config"]["motion"] ==
                                              ["speed", "steering", "latent_change"] for job in motion)
@@ -230,7 +230,8 @@ def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
 
 
 def test_the_studies_choices_set_what_the_paper_leaves_open():
-    steer7 = plan(only="ddqn", choices={**CHOSEN, "ddqn_empty": "ddqn-empty-steer7"})
+    steer7 = [job for job in plan(only="ddqn", choices={**CHOSEN, "ddqn_empty": "ddqn-empty-steer7"}) if job.scenario == "empty"]
+    assert len(steer7) == EMPTY_SEEDS
     assert all(job.env_config["discrete_steering"] == [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3] and job.overrides == F64
                and job.env_config["observation_config"] == {"vae": PLAN_VAE, **F64} for job in steer7)
     velocity = plan(only="sac-motion", choices={**CHOSEN, "perception": "sac-vae_paper_velocity"})
@@ -240,23 +241,27 @@ def test_the_studies_choices_set_what_the_paper_leaves_open():
     assert plan(only="sac-motion", choices={**CHOSEN, "perception": "sac-vae_paper"}) == []  # the paper's state won
     assert [job.name for job in plan(only="td3", seeds=2, choices={})] == ["td3-dense-s0", "td3-empty-s0",
                                                                           "td3-dense-s1", "td3-empty-s1"]
-    # DDQN's settings come from two studies, each one setting against the paper-faithful ones: combined
+    # DDQN's runs on each scenario take the study run there: ddqn_dense on dense traffic, ddqn_empty without traffic
     both = plan(only="ddqn", seeds=1, choices={**CHOSEN, "ddqn_empty": "ddqn-empty-steer7",
-                                                "ddqn_discount": "ddqn-vae_paper_gamma099"})
-    assert [(job.name, job.overrides, job.env_config["discrete_steering"]) for job in both] == [
-        ("ddqn-dense-s0", {"gamma": 0.99, **F64}, [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3]),
-        ("ddqn-empty-s0", {"gamma": 0.99, **F64}, [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3])]
-    assert both[0].env_config["observation_config"] == {"vae": PLAN_VAE, **F64}
+                                                "ddqn_dense": "ddqn-vae_paper_kappa02_gamma099"})
+    assert [(job.name, job.overrides, job.env_config.get("discrete_steering")) for job in both] == [
+        ("ddqn-dense-s0", {"temperature": 0.2, "gamma": 0.99, **F64}, None),
+        ("ddqn-empty-s0", F64, [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3])]
+    assert both[0].env_config == {"observation_config": {"vae": PLAN_VAE, **F64}}
+    paper = plan(only="ddqn-dense-s0", choices={**CHOSEN, "ddqn_dense": "ddqn-vae_paper"})
+    assert [job.overrides for job in paper] == [F64]  # the paper-faithful settings kept on dense traffic
+    assert ROWS[2].studies_on("dense") == ("ddqn_dense",) and ROWS[2].studies_on("empty") == ("ddqn_empty",)
+    assert ROWS[0].studies_on("empty") == ("sac_entropy",)  # studied on dense traffic only: it sets both
 
 
 def test_a_row_whose_study_is_unfinished_is_refused_with_the_command_that_finishes_it(monkeypatch, capsys):
     unfinished = {"ddqn_empty": None, "perception": "sac-vae_paper_motion", "sac_entropy": "sac-vae_paper",
-                  "ddqn_discount": "ddqn-vae_paper"}
+                  "ddqn_dense": "ddqn-vae_paper"}
     with pytest.raises(StudyUnfinished, match=r"row\(s\) \['ddqn'\] .*ablate --only ddqn_empty --workers 2.*"
                                               r"--only sac,td3,sac-motion,ddpg"):
         plan(choices=unfinished)
     assert plan(only="sac,td3,ddpg", choices=unfinished)  # the rows whose studies are finished go ahead
-    with pytest.raises(StudyUnfinished, match=r"studies \['ddqn_discount', 'ddqn_empty', 'perception', 'sac_entropy'\]"
+    with pytest.raises(StudyUnfinished, match=r"studies \['ddqn_dense', 'ddqn_empty', 'perception', 'sac_entropy'\]"
                                               r".*--only td3,ddpg"):
         plan(choices={})
     monkeypatch.setattr(reproduce, "study_choices", lambda results=None: unfinished)

@@ -10,7 +10,7 @@ ablations are choices. The shipped runs of the comparisons of the paper's tricks
 validation stream, and their agents are not shipped; the summary marks their rows `test`
 until they are trained again (`published` does not count a run scored on another stream as
 finished, so `ablate` trains them anew). The studies' runs (`perception`, `sac_entropy`,
-`ddqn_empty`, `ddqn_discount`) are scored on the validation stream from the start.
+`ddqn_empty`, `ddqn_dense`) are scored on the validation stream from the start.
 
 Comparisons (SAC unless said):
 - `off_route_shape`: r_o discrete (the paper's) against linear and quadratic in the distance;
@@ -26,10 +26,15 @@ Comparisons (SAC unless said):
   a square) against the plain squared TD error. The squared error's Q values diverged after
   about 50k decisions in our first reproduction, so this one needs a longer budget than the
   default (`--steps 100000`);
-- `ddqn_discount`: DDQN discounting with gamma = 0.95 (our default, the paper gives none)
-  against 0.99, on dense traffic and the paper-budget VAE for 200 000 decisions (the two
-  parted from about 100k decisions on in the reproduction's first runs, the README's results,
-  DDQN), scored on the validation stream: a study, whose choice the plan's DDQN rows take;
+- `ddqn_dense`: DDQN on dense traffic and the paper-budget VAE for 200 000 decisions, scored
+  on the validation stream: the paper-faithful settings (the Q-weighted draw's temperature
+  kappa 1, gamma 0.95, our default: the paper gives no discount) against the setting the
+  `ddqn_empty` study kept on the empty roundabout (kappa 0.2), and against that with gamma
+  0.99 (the two discounts parted from about 100k decisions on in the reproduction's first
+  runs, the README's results, DDQN). A study, whose choice the plan's DDQN runs on dense
+  traffic take, so that they run a combination scored on dense traffic (`ddqn_empty`'s
+  kappa was chosen without other cars); `test_ddqn_dense_builds_on_the_empty_study_s_choice`
+  checks that its variants carry `ddqn_empty`'s choice;
 - `td3_exploration`: TD3's noise schedule (paper eq. 17) against constant Gaussian noise;
 - `velocity`: the bird-view with the history only (the paper's) against boxes stretched by
   each vehicle's speed (`velocity_horizon` = 1 s, see drlurban.perception.birdview), with its own VAE
@@ -52,7 +57,9 @@ Comparisons (SAC unless said):
   VAE for 200 000 decisions; its fixed-alpha runs are the perception study's paper-state runs.
 
 The reproduction plan (drlurban.experiments.reproduce) takes the choices of the studies
-(`perception`, `ddqn_empty`, `sac_entropy`, `ddqn_discount`) for its rows.
+(`perception`, `ddqn_empty`, `sac_entropy`, `ddqn_dense`) for its rows; a row's runs on one
+scenario take the studies run on that scenario where the row has any (DDQN: `ddqn_dense` on
+dense traffic, `ddqn_empty` on the empty roundabout), else all its studies (`study_scenario`).
 
 A variant's key is `<algo>-<name>`, or `<algo>-<scenario>-<name>` off the dense roundabout.
 
@@ -113,7 +120,7 @@ def _latent(birdview: dict, vae: str) -> dict:
 
 
 DDQN_STUDY_STEPS = 100_000
-DDQN_DISCOUNT_STEPS = 200_000
+DDQN_DENSE_STEPS = 200_000
 STUDY_LATENT = {"observation_config": {"vae": PAPER_BUDGET_VAE}}  # the studies run on the paper-budget VAE
 SAC_BASE = Variant("sac", "base")
 VARIANTS = {v.key: v for v in [
@@ -136,9 +143,11 @@ VARIANTS = {v.key: v for v in [
     Variant("ddqn", "base"),
     Variant("ddqn", "uniform", agent_config={"exploration": "uniform"}),
     Variant("ddqn", "mse", agent_config={"loss": "mse", "max_grad_norm": None}),
-    Variant("ddqn", "vae_paper", STUDY_LATENT, needs=PAPER_BUDGET_VAE, steps=DDQN_DISCOUNT_STEPS),
-    Variant("ddqn", "vae_paper_gamma099", STUDY_LATENT, {"gamma": 0.99}, needs=PAPER_BUDGET_VAE,
-            steps=DDQN_DISCOUNT_STEPS),
+    Variant("ddqn", "vae_paper", STUDY_LATENT, needs=PAPER_BUDGET_VAE, steps=DDQN_DENSE_STEPS),
+    Variant("ddqn", "vae_paper_kappa02", STUDY_LATENT, {"temperature": 0.2}, needs=PAPER_BUDGET_VAE,
+            steps=DDQN_DENSE_STEPS),
+    Variant("ddqn", "vae_paper_kappa02_gamma099", STUDY_LATENT, {"temperature": 0.2, "gamma": 0.99},
+            needs=PAPER_BUDGET_VAE, steps=DDQN_DENSE_STEPS),
     *[Variant("ddqn", name, {**STUDY_LATENT, **env}, agent, needs=PAPER_BUDGET_VAE, steps=DDQN_STUDY_STEPS, scenario="empty")
       for name, env, agent in [("base", {}, None),
                                ("steer7", {"discrete_steering": [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3]}, None),
@@ -157,8 +166,9 @@ COMPARISONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "frame_skip": ("frame skip k = 4 (paper) vs 1 vs 10", ("sac-base", "sac-k1", "sac-k10")),
     "ddqn_exploration": ("DDQN: Q-weighted draw (paper) vs uniform epsilon-greedy", ("ddqn-base", "ddqn-uniform")),
     "ddqn_stability": ("DDQN: Huber loss + gradient clip 10 (DQN's, ours) vs squared TD error", ("ddqn-base", "ddqn-mse")),
-    "ddqn_discount": ("DDQN, paper-budget VAE, 200k decisions: gamma 0.95 (ours; the paper gives none) vs 0.99",
-                      ("ddqn-vae_paper", "ddqn-vae_paper_gamma099")),
+    "ddqn_dense": ("DDQN, dense traffic, paper-budget VAE, 200k decisions: the paper-faithful settings (kappa 1, "
+                   "gamma 0.95: ours, the paper gives none) vs ddqn_empty's choice, kappa 0.2 vs that with gamma 0.99",
+                   ("ddqn-vae_paper", "ddqn-vae_paper_kappa02", "ddqn-vae_paper_kappa02_gamma099")),
     "td3_exploration": ("TD3: noise schedule eq. 17 (paper) vs constant Gaussian", ("td3-base", "td3-gaussian")),
     "velocity": ("bird-view: history only (paper) vs speed-stretched boxes", ("sac-base", "sac-velocity")),
     "perception": ("paper-budget VAE, 200k decisions: the paper's state vs speed-stretched boxes vs "
@@ -172,6 +182,14 @@ COMPARISONS: dict[str, tuple[str, tuple[str, ...]]] = {
                    ("ddqn-empty-base", "ddqn-empty-steer7", "ddqn-empty-kappa02", "ddqn-empty-scale01",
                     "ddqn-empty-eps30k")),
 }
+
+
+def study_scenario(comparison: str) -> str:
+    """The scenario a comparison's variants run on (each comparison runs on one)."""
+    if comparison not in COMPARISONS:
+        raise ValueError(f"unknown comparison {comparison!r}; accepted: {sorted(COMPARISONS)}")
+    (scenario,) = {VARIANTS[v].scenario for v in COMPARISONS[comparison][1]}
+    return scenario
 
 
 def plan(steps: int | None = None, seeds: int = DEFAULT_SEEDS, only: str | None = None) -> list[Job]:
@@ -372,8 +390,8 @@ def add_parsers(commands) -> None:
     p = commands.add_parser("ablate", help="train and evaluate the ablations, then print their summary")
     p.add_argument("--steps", type=positive_int, default=None,
                    help=f"decisions per run, for every variant (default {DEFAULT_STEPS:,}; the studies their own: perception "
-                        f"and sac_entropy {PERCEPTION_STEPS:,}, ddqn_empty {DDQN_STUDY_STEPS:,}, ddqn_discount "
-                        f"{DDQN_DISCOUNT_STEPS:,})")
+                        f"and sac_entropy {PERCEPTION_STEPS:,}, ddqn_empty {DDQN_STUDY_STEPS:,}, ddqn_dense "
+                        f"{DDQN_DENSE_STEPS:,})")
     p.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS, help=f"seeds per variant (default {DEFAULT_SEEDS})")
     p.add_argument("--only", default=None, help="comma-separated comparisons, variants (e.g. sac-k1) or job names")
     add_backend_arguments(p)

@@ -7,10 +7,11 @@ state the perception study kept; its encoder and greedy actions in float64 (PLAN
 so that its published episodes replay on any x86-64 CPU (with numpy's AVX-512 loops off, as
 `import drlurban` leaves them: drlurban.sim.numpy_loops). What the paper leaves open is chosen on the validation
 stream by the ablation studies (`ablations.choose`), never on test episodes: DDQN's action
-set, temperature, reward scale and epsilon by the `ddqn_empty` study and its discount by
-`ddqn_discount` (each one setting against the paper-faithful ones, combined), SAC's temperature
-(fixed or learned) by `sac_entropy`, the motion row's state by `perception` (its temperature
-that of the perception study's runs, fixed). For a row whose study is unfinished, `reproduce`
+set, temperature, reward scale and epsilon on the empty roundabout by the `ddqn_empty` study,
+its temperature and discount on dense traffic by `ddqn_dense` (built on `ddqn_empty`'s choice),
+SAC's temperature (fixed or learned) by `sac_entropy`, the motion row's state by `perception`
+(its temperature that of the perception study's runs, fixed). A row's runs on a scenario take
+the studies run on that scenario, where the row has any (`Row.studies_on`). For a row whose study is unfinished, `reproduce`
 first runs the study's unfinished runs (into `--ablations`), then the plan; with `--no-studies`
 (and `plan()` itself) it refuses the row, naming the command that finishes the study.
 
@@ -69,9 +70,9 @@ PLAN_PRECISION = "float64"
 @dataclass(frozen=True)
 class Row:
     """A row of the plan: an algorithm, on the plan's VAE; `studies` names the ablation
-    comparisons whose chosen variants supply the settings the paper leaves open, each study
-    one setting against the paper-faithful ones, their choices combined (none: the paper's
-    settings as they are)."""
+    comparisons whose chosen variants supply the settings the paper leaves open, on each
+    scenario those of `studies_on`, their choices combined (none: the paper's settings as
+    they are)."""
 
     key: str  # how --only names it
     algo: str
@@ -79,12 +80,19 @@ class Row:
     studies: tuple[str, ...] = ()
     scenarios: tuple[str, ...] = ("dense", "empty")
 
+    def studies_on(self, scenario: str) -> tuple[str, ...]:
+        """The studies whose choices set this row's runs on `scenario`: those run on that
+        scenario where the row has any, else all of them (SAC's temperature, studied on dense
+        traffic, also sets its runs on the empty roundabout)."""
+        own = tuple(s for s in self.studies if ablations.study_scenario(s) == scenario)
+        return own or self.studies
+
 
 ROWS = (
     Row("sac", "sac", studies=("sac_entropy",)),  # the temperature: fixed alpha 0.2 or learned (the paper's is a reward scale)
     Row("td3", "td3"),
     # the action set, kappa, reward scale, epsilon, the discount: the paper leaves them open
-    Row("ddqn", "ddqn", studies=("ddqn_empty", "ddqn_discount")),
+    Row("ddqn", "ddqn", studies=("ddqn_empty", "ddqn_dense")),
     Row("sac-motion", "sac", variant="motion", studies=("perception",), scenarios=("dense",)),  # ours + motion
     Row("ddpg", "ddpg", scenarios=("empty",)),  # the paper's front-view baseline
 )
@@ -106,15 +114,16 @@ def study_choices(results: Path | None = None) -> dict[str, str | None]:
     return {study: ablations.choose(table, study) for row in ROWS for study in row.studies}
 
 
-def row_settings(row: Row, chosen: dict[str, str]) -> tuple[dict, dict] | None:
-    """The task config and agent overrides of `row`'s jobs, given its studies' choices
-    (`chosen`: study -> variant): the plan's VAE and PLAN_PRECISION, plus each chosen variant's
-    settings (two studies that set one setting to different values are refused). None for the
-    motion row when its study kept the paper's state (the paper-faithful SAC row is then the
-    row to read)."""
+def row_settings(row: Row, chosen: dict[str, str], scenario: str = "dense") -> tuple[dict, dict] | None:
+    """The task config and agent overrides of `row`'s jobs on `scenario`, given its studies'
+    choices (`chosen`: study -> variant): the plan's VAE and PLAN_PRECISION, plus the settings
+    of the variant each of `row.studies_on(scenario)` chose (two studies that set one setting
+    to different values are refused). None for the motion row when its study kept the paper's
+    state (the paper-faithful SAC row is then the row to read)."""
     latent = {"vae": PLAN_VAE, "precision": PLAN_PRECISION} if row.algo != "ddpg" else {}
     env, agent, observation = {}, {}, {}  # the studies' settings, combined
-    for study in row.studies:
+    studies = row.studies_on(scenario)
+    for study in studies:
         variant = ablations.VARIANTS[chosen[study]]
         if row.variant == "motion" and variant.name == "vae_paper":
             return None
@@ -123,7 +132,7 @@ def row_settings(row: Row, chosen: dict[str, str]) -> tuple[dict, dict] | None:
                              (agent, variant.agent_config or {})):
             clash = {k for k in part if k in merged and merged[k] != part[k]}
             if clash:
-                raise ValueError(f"the studies {list(row.studies)} of row {row.key!r} set {sorted(clash)} differently")
+                raise ValueError(f"the studies {list(studies)} of row {row.key!r} set {sorted(clash)} differently")
             merged.update(part)
     if latent or observation:  # a study's own encoder (the velocity bird-view's) replaces the plan's
         env["observation_config"] = {**latent, **observation}
@@ -178,7 +187,7 @@ def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
             f"(--only {','.join(others)})", unfinished)
     jobs = []
     for row, scenario, seed, _ in sorted(names, key=lambda n: (n[2], n[1] != "dense", ROWS.index(n[0]))):
-        settings = row_settings(row, {study: choices[study] for study in row.studies})
+        settings = row_settings(row, {study: choices[study] for study in row.studies}, scenario)
         if settings is None:
             continue
         env, agent = settings
