@@ -92,3 +92,31 @@ def test_the_docs_point_at_the_records_for_speed_figures():
     assert "benchmarks/results/README.md" in readme
     for script in SCRIPTS:
         assert f"benchmarks/{script.name}" in readme, f"the README does not name {script.name}"
+
+
+def load_script(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_fresh_clone_record_reads_the_demo_and_the_test_summary():
+    fresh = load_script("fresh_clone_check")
+    demo = ("SAC agent data/results/sac-dense-s0, scenario dense, seed 0: 208 decisions, return 1452.6\n"
+            "ended by: goal\n  entrance      reached at decision 30\nsaved runs/demo/episode.gif\n")
+    assert fresh.demo_line(demo) == ("SAC agent data/results/sac-dense-s0, scenario dense, seed 0: 208 decisions, "
+                                     "return 1452.6; ended by: goal")
+    tests = "....\n======= 778 passed, 12 warnings in 927.10s (0:15:27) =======\n"
+    assert fresh.test_summary(tests) == "778 passed, 12 warnings in 927.10s (0:15:27)"
+    assert fresh.test_summary("...\n780 passed in 12.00s\n") == "780 passed in 12.00s"
+    with pytest.raises(ValueError, match="no pytest summary line"):
+        fresh.test_summary("3 failed, 775 passed in 900s")  # "passed" is not where the line begins
+    with pytest.raises(ValueError, match="no episode line"):
+        fresh.demo_line("saved runs/demo/episode.gif\n")
+    fields = {"command": "python scripts/fresh_clone_check.py --record", "commit": "abc1234", "python": "Python 3.11.9",
+              "CPU": "a CPU, 2 cores, torch AVX2", "load": "0.50 at the start, 2.00 at the end", "date": "2026-01-01 00:00 UTC"}
+    text = fresh.format_record(fields, {"install": 101.6, "demo": 15.2, "tests": 927.1}, "seed 0; ended by: goal",
+                               "778 passed in 927.10s")
+    assert "| `python -m pip install -r environment.txt` | 102 | installed |" in text
+    assert "| `CI=true python -m pytest` | 927 | 778 passed in 927.10s |" in text
