@@ -105,8 +105,10 @@ def format_index(results: Path = RESULTS) -> str:
 
 
 @contextmanager
-def recording(args: argparse.Namespace, name: str, results: Path = RESULTS, argv: list[str] | None = None):
-    """Run a benchmark's body; with `args.record`, write its record and the index when it succeeds."""
+def recording(args: argparse.Namespace, name: str, results: Path = RESULTS, argv: list[str] | None = None,
+              script: str | None = None):
+    """Run a benchmark's body; with `args.record`, write its record `<name>.md` and the index when
+    it succeeds. `script`: the benchmark's file, where it is not `<name>.py`."""
     run = Run()
     if not getattr(args, "record", False):
         yield run
@@ -120,7 +122,7 @@ def recording(args: argparse.Namespace, name: str, results: Path = RESULTS, argv
     finally:
         sys.stdout = tee.stream
     fields = {
-        "command": " ".join(["python", f"benchmarks/{name}.py", *argv]),
+        "command": " ".join(["python", f"benchmarks/{script or name + '.py'}", *argv]),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(started)),
         "commit": code,
         "CPU": machine.cpu_name(),

@@ -103,7 +103,7 @@ def main() -> None:
     if args.gradients:
         if not args.data:
             raise SystemExit("--gradients needs --data (real bird-views)")
-        with record.recording(args, "vae_speed_gradients") as run:
+        with record.recording(args, "vae_speed_gradients", script="vae_speed.py") as run:
             compare_gradients(args, run)
         return
     with record.recording(args, "vae_speed") as run:

@@ -81,6 +81,9 @@ def test_every_benchmark_takes_record_and_has_a_record(script):
     names = re.findall(r'record\.recording\(args, "(\w+)"', source)
     assert names and all((record.RESULTS / f"{name}.md").is_file() for name in names), (
         f"no record of {names}: run `python benchmarks/{script.name} --record`")
+    for name in names:
+        command = record.read_record(record.RESULTS / f"{name}.md")[0]["command"]
+        assert command.startswith(f"python benchmarks/{script.name} ") and "--record" in command, command
 
 
 def test_the_index_is_what_the_records_say():
