@@ -306,6 +306,29 @@ def test_argparse_types_name_what_they_accept():
 
 
 # -- the VAE's data ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("native", [False, True])
+def test_bf16_on_a_cpu_without_bfloat16_arithmetic_is_noted(tmp_path, capsys, monkeypatch, native):
+    from drlurban.vae import training
+
+    monkeypatch.setattr(training, "cpu_computes_bf16", lambda: native)
+    with pytest.raises(SystemExit):  # no dataset there: the run stops after the note
+        main(["train-vae", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "vae"), "--bf16"])
+    noted = "note: --bf16 on a CPU without bfloat16 arithmetic" in capsys.readouterr().err
+    assert noted is not native
+
+
+def test_the_bf16_probe_agrees_with_the_cpu_flags():
+    from pathlib import Path
+
+    from drlurban.vae.training import cpu_computes_bf16
+
+    cpuinfo = Path("/proc/cpuinfo")
+    if not cpuinfo.is_file():
+        pytest.skip("no /proc/cpuinfo to compare with")
+    flags = set(next(line for line in cpuinfo.read_text().splitlines() if line.startswith("flags")).split())
+    assert cpu_computes_bf16() == bool(flags & {"avx512_bf16", "amx_tile"})
+
+
 def test_a_corrupt_shard_is_named(tmp_path, capsys):
     folder = tmp_path / "data"
     folder.mkdir()

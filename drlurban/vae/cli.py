@@ -79,8 +79,12 @@ def _collect(args) -> int:
 
 
 def _train(args) -> int:
-    from drlurban.vae.training import train
+    from drlurban.vae.training import cpu_computes_bf16, train
 
+    if args.bf16 and args.device == "cpu" and not cpu_computes_bf16():
+        print("note: --bf16 on a CPU without bfloat16 arithmetic (neither AVX512-BF16 nor AMX): the autocast is "
+              "emulated and likely slower than float32 here; `python benchmarks/vae_speed.py` measures both",
+              file=sys.stderr)
     try:
         meta = train(
             args.data,

@@ -217,6 +217,14 @@ def as_float_batch(images: torch.Tensor, memory_format=torch.contiguous_format) 
     return images.permute(0, 3, 1, 2).float().div_(255.0).contiguous(memory_format=memory_format)
 
 
+def cpu_computes_bf16() -> bool:
+    """Whether this CPU has bfloat16 arithmetic (AVX512-BF16 or AMX), on which oneDNN runs bf16
+    convolutions natively; without it bf16 autocast is emulated and usually slower than float32
+    (`python benchmarks/vae_speed.py` measures both)."""
+    probes = [getattr(torch.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+    return any(probe() for probe in probes if probe is not None)
+
+
 def keep_freed_memory() -> bool:
     """Ask glibc's malloc to keep freed blocks for reuse (process-wide; False where not glibc).
 
