@@ -66,15 +66,17 @@ def format_record(fields: dict[str, str], seconds: dict[str, float], demo: str, 
 
 
 def run_step(name: str, python: Path, args: list[str], clone: Path, logs: Path, env: dict) -> tuple[float, str]:
+    """Run one command in the clone, its output written to `<name>.log` as it goes (`tail -f` it)."""
     log = logs / f"{name}.log"
+    print(f"{name}: running, output in {log}", flush=True)
     start = time.perf_counter()
-    done = subprocess.run([str(python), *args], cwd=clone, env=env, capture_output=True, text=True)
+    with log.open("w") as out:
+        done = subprocess.run([str(python), *args], cwd=clone, env=env, stdout=out, stderr=subprocess.STDOUT)
     seconds = time.perf_counter() - start
-    log.write_text(done.stdout + done.stderr)
     if done.returncode != 0:
         raise SystemExit(f"{name} failed (exit {done.returncode}) after {seconds:.0f} s: see {log}")
-    print(f"{name}: {seconds:.0f} s (log: {log})")
-    return seconds, done.stdout + done.stderr
+    print(f"{name}: {seconds:.0f} s", flush=True)
+    return seconds, log.read_text()
 
 
 def main(argv: list[str] | None = None) -> None:

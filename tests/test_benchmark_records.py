@@ -123,3 +123,13 @@ def test_the_fresh_clone_record_reads_the_demo_and_the_test_summary():
                                "778 passed in 927.10s")
     assert "| `python -m pip install -r environment.txt` | 102 | installed |" in text
     assert "| `CI=true python -m pytest` | 927 | 778 passed in 927.10s |" in text
+
+
+def test_each_fresh_clone_step_logs_as_it_goes_and_a_failure_names_its_log(tmp_path, capsys):
+    fresh = load_script("fresh_clone_check")
+    seconds, output = fresh.run_step("demo", Path(sys.executable), ["-c", "print('ended by: goal')"], tmp_path, tmp_path, {})
+    assert output == "ended by: goal\n" == (tmp_path / "demo.log").read_text() and seconds >= 0
+    with pytest.raises(SystemExit, match=r"tests failed \(exit 3\) after \d+ s: see .*tests.log"):
+        fresh.run_step("tests", Path(sys.executable), ["-c", "import sys; print('1 failed'); sys.exit(3)"],
+                       tmp_path, tmp_path, {})
+    assert (tmp_path / "tests.log").read_text() == "1 failed\n"
