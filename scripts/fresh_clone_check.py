@@ -114,7 +114,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"tests: {tests}")
     fields["load"] = f"{start_load:.2f} at the start, {machine.load():.2f} at the end"
     if args.record:
-        RECORD.write_text(format_record(fields, seconds, demo_line(outputs["demo"]), tests))
+        demo = demo_line(outputs["demo"]).replace(f"{clone}{os.sep}", "")  # the clone's paths, relative to it
+        RECORD.write_text(format_record(fields, seconds, demo, tests))
         print(f"recorded in {RECORD}")
 
 

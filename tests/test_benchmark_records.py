@@ -133,3 +133,16 @@ def test_each_fresh_clone_step_logs_as_it_goes_and_a_failure_names_its_log(tmp_p
         fresh.run_step("tests", Path(sys.executable), ["-c", "import sys; print('1 failed'); sys.exit(3)"],
                        tmp_path, tmp_path, {})
     assert (tmp_path / "tests.log").read_text() == "1 failed\n"
+
+
+def test_the_readme_s_set_up_figures_come_from_the_fresh_clone_record():
+    record_file = ROOT / "docs" / "fresh_clone.md"
+    text = record_file.read_text()
+    assert text.startswith("# The README's two commands in a fresh clone\n\nWritten by `python scripts/fresh_clone_check.py")
+    rows = re.findall(r"^\| `(.+?)` \| (\d+) \| (.+) \|$", text, flags=re.M)
+    assert [command for command, *_ in rows] == ["python -m pip install -r environment.txt", "python -m drlurban demo",
+                                                 "CI=true python -m pytest"]
+    assert re.fullmatch(r"\d+ passed.* in [\d.]+s.*", rows[2][2]), rows[2]
+    readme = (ROOT / "README.md").read_text()
+    assert "docs/fresh_clone.md" in readme[:3000]
+    assert not re.search(r"\b\d+ tests\b", readme[:3000]), "the README's opening types a test count of its own"
