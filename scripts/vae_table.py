@@ -6,8 +6,9 @@ Reads each shipped VAE's `vae.json` (data/vae, data/vae-paper, data/vae-velocity
 data/vae-velocity-paper; those present) and its `held_out_drives` report, which
 `scripts/ship_vae.py --held-out` or `scripts/evaluate_vae.py --record` wrote, and replaces the
 text between the README's two table markers with one column a VAE: its budget, every measure
-of `drlurban.vae.metrics.report_table` and the goals. The figures are the reports', unrounded
-beyond the table's digits, so the README says what the files say.
+of `drlurban.vae.metrics.report_table` and the goals, and its training time from its
+`log.csv` (`epoch_seconds`). The figures are the files', unrounded beyond the table's digits,
+so the README says what the files say.
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from drlurban.vae.metrics import report_table  # noqa: E402
@@ -25,6 +29,25 @@ ROOT = Path(__file__).resolve().parent.parent
 VAES = ("vae", "vae-paper", "vae-velocity", "vae-velocity-paper")
 README = ROOT / "data" / "vae" / "README.md"
 START, END = "<!-- held-out table: written by scripts/vae_table.py -->", "<!-- end of the held-out table -->"
+
+
+def epoch_seconds(log: Path) -> np.ndarray:
+    """Each epoch's wall-clock seconds, from a run's log.csv: its `seconds` column counts from the
+    start of the command that trained the epoch, so a resume shows as the count falling (an epoch
+    right after a resume that took longer than the whole command before it would read as a
+    continuation; none of the shipped logs has one)."""
+    seconds = pd.read_csv(log)["seconds"].to_numpy(float)
+    before = np.concatenate([[0.0], seconds[:-1]])
+    return np.where(seconds > before, seconds - before, seconds)
+
+
+def training_time(log: Path) -> tuple[str, str]:
+    """The table's two training rows for one VAE: the epochs' sum, and its epochs' times."""
+    epochs = epoch_seconds(log)
+    total = epochs.sum()
+    whole = f"{total / 3600:.1f} h" if total >= 3600 else f"{total / 60:.0f} min"
+    rest = f"; the slowest of the rest {epochs[1:].max():.0f} s" if len(epochs) > 1 else ""
+    return whole, f"median {np.median(epochs):.0f} s; the first {epochs[0]:.0f} s{rest}"
 
 
 def markdown() -> str:
@@ -40,6 +63,10 @@ def markdown() -> str:
                                       for m in meta.values()) + " | |",
              "| held-out drives | " + " | ".join(f"{m['held_out_drives']['images']} images, seed "
                                                f"{m['held_out_drives']['dataset']['seed']}" for m in meta.values()) + " | |"]
+    times = {name: training_time(ROOT / name / "log.csv") for name in names}
+    lines += ["| training wall-clock (the sum of the epochs' times in log.csv) | "
+              + " | ".join(times[n][0] for n in names) + " | |",
+              "| an epoch | " + " | ".join(times[n][1] for n in names) + " | |"]
     lines += [f"| {measure} | " + " | ".join(row[n] for n in names) + f" | {row['goal']} |"
               for measure, row in table.iterrows()]
     met = {name: [g for g, ok in m["held_out_drives"]["goals_met"].items() if ok] for name, m in meta.items()}

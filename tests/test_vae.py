@@ -351,3 +351,30 @@ def test_describe_weights_reads_the_training_budget_beside_the_file(tmp_path):
     bare = tmp_path / "vae.pt"
     bare.write_bytes(b"")
     assert describe_weights(bare) == f"{bare}: no metadata beside it (vae.json), so no recorded training budget"
+
+
+def _vae_table():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("vae_table", Path(__file__).resolve().parent.parent / "scripts" / "vae_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_vae_readme_table_is_what_its_script_writes():
+    """data/vae/README.md's table of the shipped VAEs (measures, goals, training time) is
+    `scripts/vae_table.py`'s output from their files."""
+    vae_table = _vae_table()
+    text = vae_table.README.read_text()
+    assert vae_table.START + "\n" + vae_table.markdown() + "\n" + vae_table.END in text
+    assert "| training wall-clock (the sum of the epochs' times in log.csv) | 18 min | 3.1 h |" in text
+
+
+def test_epoch_times_are_read_across_resumes(tmp_path):
+    vae_table = _vae_table()
+    log = tmp_path / "log.csv"
+    log.write_text("epoch,seconds\n1,100.0\n2,190.0\n3,280.0\n4,95.0\n5,180.0\n")  # resumed before epoch 4
+    assert vae_table.epoch_seconds(log).tolist() == [100.0, 90.0, 90.0, 95.0, 85.0]
+    assert vae_table.training_time(log) == ("8 min", "median 90 s; the first 100 s; the slowest of the rest 95 s")
