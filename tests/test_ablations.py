@@ -107,6 +107,7 @@ def fake_run(folder, algo, variant, seed, checkpoints, collisions, stream=None):
                "return_mean": 100.0 * seed, "terminations": {"goal": int(np.sum(np.array(checkpoints) == 5)), "collision": sum(collisions.values())},
                "collision_kinds": collisions} | ({} if stream is None else {"stream": stream})
     (run / "summary.json").write_text(json.dumps(summary))
+    pd.DataFrame({"step": [10_000, 20_000], "wall_time": [300.0, 600.0 + 60 * seed]}).to_csv(run / "progress.csv", index=False)
 
 
 def test_summary_pairs_each_variant_with_the_paper_setting(tmp_path):
@@ -121,7 +122,9 @@ def test_summary_pairs_each_variant_with_the_paper_setting(tmp_path):
     k10 = table[table.variant == "sac-k10"].iloc[0]
     assert k10.goal == 0.0 and k10.goal_high == pytest.approx(0.2775, abs=1e-3)  # one seed: Wilson
     assert set(table.comparison) == {"frame_skip"}  # the only one with two variants finished
+    assert base.train_minutes == [10.0, 11.0] and k10.train_minutes == [10.0]  # the last wall_time of each run
     text = format_summary(table)
+    assert "| 0 | 10 to 11 |" in text and "| 0 | 10 |" in text  # the time-limit column, then the training minutes
     assert "### frame_skip" in text and "| sac-base (paper) | 2 | 20,000 | 100% [100%, 100%]" in text
     header, rule = text.splitlines()[2:4]
     assert header.count("|") == rule.count("|")  # a well-formed markdown table

@@ -248,6 +248,12 @@ def summary_table(results: Path = RESULTS) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def training_minutes(folder: Path) -> float:
+    """A run's training wall-clock in minutes: the last `wall_time` of its progress.csv (over every
+    command that trained it, its evaluations during training included, its final scoring not)."""
+    return float(pd.read_csv(Path(folder) / "progress.csv")["wall_time"].iloc[-1]) / 60
+
+
 def _summary_row(comparison: str, stream: str, v: str, variants: tuple[str, ...], runs: list[dict]) -> dict:
     """The summary's row of variant `v` of `comparison`: its runs on `stream`, pooled."""
     from drlurban.experiments.results_table import checkpoint_share, ending_counts
@@ -257,7 +263,8 @@ def _summary_row(comparison: str, stream: str, v: str, variants: tuple[str, ...]
            "seeds": len(runs), "steps": sorted({r["summary"]["job"]["steps"] for r in runs}),
            "episodes": int(sum(len(r["checkpoints"]) for r in runs)),
            "seed_list": [int(r["summary"]["job"]["seed"]) for r in runs],
-           "seed_goal": [float(np.mean(r["checkpoints"] >= len(CHECKPOINTS))) for r in runs]}
+           "seed_goal": [float(np.mean(r["checkpoints"] >= len(CHECKPOINTS))) for r in runs],
+           "train_minutes": [training_minutes(r["folder"]) for r in runs]}
     for k, name in enumerate(CHECKPOINTS, start=1):
         share, lo, hi = checkpoint_share([r["checkpoints"] for r in runs], k)
         row.update({name: share, f"{name}_low": lo, f"{name}_high": hi})
@@ -309,17 +316,24 @@ def format_summary(table: pd.DataFrame) -> str:
     out = []
     for (comparison, stream), group in table.groupby(["comparison", "stream"], sort=False):
         out += [f"### {comparison}: {COMPARISONS[comparison][0]} ({STREAM_NOTE[stream]})", "",
-                "| variant | seeds | decisions | " + " | ".join(CHECKPOINTS) + " | return | collisions (rear-end) | off road | off route | time limit |",
-                "|---" * (8 + len(CHECKPOINTS)) + "|"]
+                "| variant | seeds | decisions | " + " | ".join(CHECKPOINTS)
+                + " | return | collisions (rear-end) | off road | off route | time limit | training [min] |",
+                "|---" * (9 + len(CHECKPOINTS)) + "|"]
         for _, r in group.iterrows():
             cells = [f"{r[n]:.0%} [{r[n + '_low']:.0%}, {r[n + '_high']:.0%}]" for n in CHECKPOINTS]
             label = r["variant"] + (" (paper)" if r["paper_setting"] else "")
             steps = ", ".join(f"{s:,}" for s in r["steps"])
             out.append(f"| {label} | {r['seeds']} | {steps} | " + " | ".join(cells)
                        + f" | {r['return_mean']:.0f} | {r['ended_collision']} ({r['rear_end']}) | {r['ended_off_road']} | {r['ended_off_route']}"
-                       f" | {r['ended_time_limit']} |")
+                       f" | {r['ended_time_limit']} | {_minutes(r['train_minutes'])} |")
         out.append("")
     return "\n".join(out)
+
+
+def _minutes(minutes: list[float]) -> str:
+    """A variant's runs' training wall-clock: "12" for one run, "12 to 20" for several."""
+    low, high = round(min(minutes)), round(max(minutes))
+    return f"{low}" if low == high else f"{low} to {high}"
 
 
 def format_choices(table: pd.DataFrame) -> str:
@@ -358,7 +372,8 @@ def write_summary(results: Path = RESULTS) -> pd.DataFrame:
     table = summary_table(results)
     if not table.empty:
         flat = table.assign(**{c: table[c].map(lambda s: ";".join(map(str, s))) for c in ("steps", "seed_list")},
-                            seed_goal=table["seed_goal"].map(lambda s: ";".join(f"{g:.4f}" for g in s)))
+                            seed_goal=table["seed_goal"].map(lambda s: ";".join(f"{g:.4f}" for g in s)),
+                            train_minutes=table["train_minutes"].map(lambda s: ";".join(f"{m:.1f}" for m in s)))
         write_file_atomically(Path(results) / "summary.csv", flat.to_csv(index=False, float_format="%.4f").encode())
         header = ("# Ablations: summary\n\nWritten by `python -m drlurban ablation-table` from the runs in this folder "
                   "(commands and budgets: README.md). Shares of 50 evaluation episodes a seed reaching each "
@@ -366,7 +381,8 @@ def write_summary(results: Path = RESULTS) -> pd.DataFrame:
                   "within each seed; one seed: Wilson]. Each comparison names the stream its episodes come from: "
                   "`validation` (the ablations' stream), or `test` for the runs scored on the success table's "
                   "episodes before the validation stream existed, kept until they are trained again "
-                  "(README.md says how).\n\n")
+                  "(README.md says how). `training [min]`: each run's training wall-clock, lowest to highest over "
+                  "the seeds (its progress.csv's last `wall_time`, with another run sharing the 2 cores).\n\n")
         text = header + format_summary(table) + "\n" + format_choices(table) + "\n" + _findings(Path(results) / "summary.csv")
         write_file_atomically(Path(results) / "summary.md", text.encode())
     return table
