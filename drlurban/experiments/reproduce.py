@@ -11,9 +11,10 @@ set, temperature, reward scale and epsilon on the empty roundabout by the `ddqn_
 its temperature and discount on dense traffic by `ddqn_dense` (built on `ddqn_empty`'s choice),
 SAC's temperature (fixed or learned) by `sac_entropy`, the motion row's state by `perception`
 (its temperature that of the perception study's runs, fixed). A row's runs on a scenario take
-the studies run on that scenario, where the row has any (`Row.studies_on`). For a row whose study is unfinished, `reproduce`
-first runs the study's unfinished runs (into `--ablations`), then the plan; with `--no-studies`
-(and `plan()` itself) it refuses the row, naming the command that finishes the study.
+the studies run on that scenario, where the row has any (`Row.studies_on`). For a row whose
+study is unfinished, `reproduce` first runs the study's unfinished runs (into `--ablations`),
+then the plan; with `--no-studies` (and `plan()` itself) it refuses the row, naming the command
+that finishes the study.
 
 A sweep is a list of independent jobs (algorithm x scenario x seed), each a training run;
 its agents saved in the last half of training are scored on validation episodes, the best
