@@ -134,6 +134,8 @@ def readme_results(runs: list[dict]) -> str:
              "stream, below):", "", format_table(dense), "",
              "What it says, algorithm by algorithm (`drlurban.experiments.findings`; notebook 09 prints it cell by cell):", ""]
     lines += [f"- {sentence}" for sentence in findings.paper_summary(findings.paper_findings(dense))]
+    lines += ["", AIMS, ""]
+    lines += [f"- {sentence}" for sentence in aim_sentences(runs)]
     lines += ["", "How the test episodes ended (`python -m drlurban table --failures`; rear-end: our car ran into a car "
               "ahead going its way, hit from behind: a car ran into ours, side: any other angle):", ""]
     lines += [f"- {sentence}" for sentence in findings.failure_sentences(findings.failure_findings(failure_table(runs, "dense")))]
@@ -141,6 +143,17 @@ def readme_results(runs: list[dict]) -> str:
         lines += ["", "The empty roundabout (`python -m drlurban table --scenario empty --failures`; no paper column: the "
                   "paper gives no table for it):", "", format_table(empty), "", format_failures(failure_table(runs, "empty"))]
     return "\n".join(lines + ["", README_END])
+
+
+AIMS = ("The table above against the aims of the retraining (`findings.PLAN_GOALS`, written before the retrained "
+        "table's test episodes are read; "
+        "notebook 09 prints the same):")
+
+
+def aim_sentences(runs: list[dict]) -> list[str]:
+    """`findings.plan_goal_sentences` of `runs`: each aim of the retraining, met or not, and why."""
+    return findings.plan_goal_sentences(findings.plan_goal_findings(success_table(runs, "dense"),
+                                                                    failure_table(runs, "empty")))
 
 
 def replace_block(text: str, block: str, where: str) -> str:
@@ -188,6 +201,7 @@ def main(argv=None) -> int:
         parts.append(f"## {title} (`python -m drlurban table --scenario {scenario} --failures`)\n")
         parts.append(format_table(success_table(runs, scenario)) + "\n")
         parts.append(format_failures(failure_table(runs, scenario)) + "\n")
+    parts.append("## The aims\n\n" + AIMS + "\n\n" + "\n".join(f"- {line}" for line in aim_sentences(runs)) + "\n")
     parts.append(KINDS + "\n")
     parts.append("## The runs\n\nTraining wall-clock: the whole run's, over all the commands that trained it, "
                  "with other runs sharing the 2 cores (`wall_time` in its progress.csv; the evaluations during "

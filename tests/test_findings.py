@@ -227,3 +227,26 @@ def test_the_motion_variants_are_set_against_their_goals_and_the_papers_state():
         "No finished runs of the paper's state")
     with pytest.raises(ValueError, match=r"lacks the column\(s\) \['side'\]"):
         F.motion_goal_findings(summary.drop(columns="side"))
+
+
+def test_the_retrained_table_is_set_against_its_aims():
+    paper = dict(zip(CHECKPOINTS, (0.80, 0.52, 0.38, 0.08, 0.0)))
+    rows = [cell("DDQN", "selected", c, share=paper[c] + 0.01, paper=paper[c]) for c in CHECKPOINTS]  # above everywhere
+    rows += [cell("DDQN", "last", c, share=0.0, paper=paper[c]) for c in CHECKPOINTS]  # not the published agent
+    rows += [cell("SAC", "last", c, share=s, low=s - 0.1, high=s + 0.1, paper=p)
+             for c, s, p in zip(CHECKPOINTS, (0.9, 0.8, 0.7, 0.6, 0.6), (0.86, 0.80, 0.74, 0.64, 0.58))]
+    empty = pd.DataFrame([failure_row("DDQN s0", 50, 0, 0, 0, 0), failure_row("DDQN s1", 0, 0, 50, 0, 0),
+                          failure_row("SAC s0", 50, 0, 0, 0, 0)])
+    found = F.plan_goal_findings(pd.DataFrame(rows), empty)
+    assert list(zip(found.label, found.met)) == [("DDQN", True), ("TD3", None), ("SAC", False), ("DDQN", False),
+                                                 ("SAC", False)]
+    lines = F.plan_goal_sentences(found)
+    assert lines[0] == "DDQN, at or above the paper at every checkpoint: met (selected agent); at or above at all 5 checkpoints."
+    assert lines[1] == "TD3, at or above the paper at every checkpoint: not judged; no runs on dense traffic."
+    assert lines[2] == ("SAC, at or above the paper at every checkpoint: not met (last agent); below at second_exit "
+                        "(70 % against 74 %) and desired_exit (60 % against 64 %).")
+    assert lines[3] == ("DDQN, the goal of the empty roundabout in every seed: not met; test episodes at the goal: "
+                        "s0 50 of 50, s1 0 of 50.")
+    assert lines[4] == "SAC, a goal share of at least 75 %: not met (last agent); 60 % [50 %, 70 %] on dense traffic."
+    with pytest.raises(ValueError, match="a failure table"):
+        F.plan_goal_findings(pd.DataFrame(rows), pd.DataFrame({"run": []}))

@@ -387,6 +387,73 @@ def motion_goal_sentences(findings: pd.DataFrame) -> list[str]:
     return lines
 
 
+#: What the retrained table aims at, set before its test episodes are read: each algorithm of
+#: the paper's Table I (PAPER_ALGORITHMS) at or above the paper's share at every checkpoint on
+#: dense traffic, as measured; DDQN reaching the goal on the empty roundabout in every seed; SAC
+#: reaching the goal in at least PLAN_GOALS["sac_goal"] of its dense test episodes. Each is read
+#: on the published agent (the one selected on validation episodes, else the last).
+PLAN_GOALS = {"sac_goal": 0.75}
+PAPER_ALGORITHMS = ("DDQN", "TD3", "SAC")
+PLAN_GOAL_COLUMNS = ("goal", "label", "agent", "met", "detail")
+
+
+def _published_agent(rows: pd.DataFrame) -> str:
+    return "selected" if (rows["agent"] == "selected").any() else "last"
+
+
+def plan_goal_findings(dense: pd.DataFrame, empty_failures: pd.DataFrame) -> pd.DataFrame:
+    """The retrained table against PLAN_GOALS: one row per aim and algorithm, `met` True or False
+    (None where there are no runs to judge it on) and `detail`, the figures behind it. `dense`:
+    the dense `results_table.success_table`; `empty_failures`: the empty roundabout's
+    `results_table.failure_table` (a row per run: "DDQN s0", ...)."""
+    _require(dense, SUCCESS_COLUMNS, "a success table (results_table.success_table)")
+    _require(empty_failures, FAILURE_COLUMNS, "a failure table (results_table.failure_table)")
+    rows = []
+    for label in PAPER_ALGORITHMS:
+        ours = dense[dense["label"] == label]
+        if ours.empty:
+            rows.append({"goal": "at or above the paper at every checkpoint", "label": label, "agent": None,
+                         "met": None, "detail": "no runs on dense traffic"})
+            continue
+        agent = _published_agent(ours)
+        cells = ours[(ours["agent"] == agent) & ours["paper"].notna()]
+        below = [f"{r.checkpoint} ({percent(r.share)} against {percent(r.paper)})"
+                 for r in cells.itertuples(index=False) if r.share < r.paper - TIE]
+        rows.append({"goal": "at or above the paper at every checkpoint", "label": label, "agent": agent,
+                     "met": not below, "detail": f"below at {_join(below)}" if below else
+                     f"at or above at all {len(cells)} checkpoints"})
+    ddqn = empty_failures[empty_failures["run"].str.rsplit(" ", n=1).str[0] == "DDQN"]
+    if ddqn.empty:
+        rows.append({"goal": "the goal of the empty roundabout in every seed", "label": "DDQN", "agent": None,
+                     "met": None, "detail": "no runs on the empty roundabout"})
+    else:
+        seeds = [f"{r['run'].rsplit(' ', 1)[1]} {r['end: goal']} of {r['episodes']}" for r in ddqn.to_dict("records")]
+        rows.append({"goal": "the goal of the empty roundabout in every seed", "label": "DDQN", "agent": "published",
+                     "met": bool((ddqn["end: goal"] > 0).all()), "detail": "test episodes at the goal: " + ", ".join(seeds)})
+    sac = dense[(dense["label"] == "SAC") & (dense["checkpoint"] == "goal")]
+    aim = PLAN_GOALS["sac_goal"]
+    if sac.empty:
+        rows.append({"goal": f"a goal share of at least {percent(aim)}", "label": "SAC", "agent": None, "met": None,
+                     "detail": "no runs on dense traffic"})
+    else:
+        r = sac[sac["agent"] == _published_agent(sac)].iloc[0]
+        rows.append({"goal": f"a goal share of at least {percent(aim)}", "label": "SAC", "agent": r["agent"],
+                     "met": bool(r["share"] >= aim - TIE),
+                     "detail": f"{percent(r['share'])} [{percent(r['low'])}, {percent(r['high'])}] on dense traffic"})
+    return pd.DataFrame(rows, columns=list(PLAN_GOAL_COLUMNS))
+
+
+def plan_goal_sentences(findings: pd.DataFrame) -> list[str]:
+    """One line per row of `plan_goal_findings`: the aim, whether it is met, and its figures."""
+    _require(findings, PLAN_GOAL_COLUMNS, "plan goal findings (plan_goal_findings)")
+    def verdict(met) -> str:
+        return "not judged" if met is None or pd.isna(met) else "met" if met else "not met"
+
+    return [f"{r.label}, {r.goal}: {verdict(r.met)}"
+            f"{'' if r.agent is None or pd.isna(r.agent) or r.agent == 'published' else f' ({r.agent} agent)'}; {r.detail}."
+            for r in findings.itertuples(index=False)]
+
+
 def stream_sentences(summary: pd.DataFrame) -> list[str]:
     """Which comparisons of an ablation summary were scored on which stream: one line for the
     validation stream, the one choices are made on, and one for the test stream, whose runs
