@@ -180,6 +180,17 @@ def run_rows(runs: list[dict]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def totals(runs: list[dict]) -> str:
+    """The sweep's cost in one sentence: its runs' training wall-clock summed (each run on one
+    core, beside another run), and their scoring where the summaries record it."""
+    training = sum(float(pd.read_csv(run["folder"] / "progress.csv")["wall_time"].iloc[-1]) for run in runs) / 3600
+    scored = [float(run["summary"]["score_seconds"]) for run in runs if "score_seconds" in run["summary"]]
+    scoring = (f"; scoring {sum(scored) / 3600:.1f} hours more, over the {len(scored)} run(s) that record it "
+               "(`score_seconds`)" if scored else "; no run records its scoring time")
+    return (f"In all, {len(runs)} runs: {training:.1f} hours of training wall-clock summed over the runs, one core "
+            f"each{scoring}.")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, default=None,
@@ -206,6 +217,7 @@ def main(argv=None) -> int:
     parts.append("## The runs\n\nTraining wall-clock: the whole run's, over all the commands that trained it, "
                  "with other runs sharing the 2 cores (`wall_time` in its progress.csv; the evaluations during "
                  "training included, the final scoring not).\n")
+    parts.append(totals(runs) + "\n")
     parts.append(markdown_table(run_rows(runs)) + "\n")
     path = results / "README.md"
     path.write_text("\n".join(parts))
