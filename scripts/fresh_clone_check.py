@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -86,6 +87,8 @@ def main(argv: list[str] | None = None) -> None:
                                                                 "(default: a new temporary folder, kept)")
     parser.add_argument("--record", action="store_true", help=f"write a successful run to {RECORD.relative_to(ROOT)}")
     args = parser.parse_args(argv)
+    if shutil.which(args.python) is None:
+        parser.error(f"--python {args.python!r} is not an interpreter on PATH; name one, e.g. --python python3.11")
     work = args.work or Path(tempfile.mkdtemp(prefix="drlurban-fresh-"))
     if work.exists() and any(work.iterdir()):
         parser.error(f"--work {work} is not empty; give a new or empty folder (nothing in it is overwritten)")

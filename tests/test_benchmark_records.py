@@ -146,3 +146,16 @@ def test_the_readme_s_set_up_figures_come_from_the_fresh_clone_record():
     readme = (ROOT / "README.md").read_text()
     assert "docs/fresh_clone.md" in readme[:3000]
     assert not re.search(r"\b\d+ tests\b", readme[:3000]), "the README's opening types a test count of its own"
+
+
+def test_the_fresh_clone_check_refuses_a_missing_interpreter_and_a_used_folder(tmp_path, capsys):
+    fresh = load_script("fresh_clone_check")
+    with pytest.raises(SystemExit):
+        fresh.main(["--python", "no-such-python3.99", "--work", str(tmp_path / "new")])
+    assert "--python 'no-such-python3.99' is not an interpreter on PATH" in capsys.readouterr().err
+    (tmp_path / "used").mkdir()
+    (tmp_path / "used" / "notes.txt").write_text("mine")
+    with pytest.raises(SystemExit):
+        fresh.main(["--python", sys.executable, "--work", str(tmp_path / "used")])
+    assert "is not empty; give a new or empty folder (nothing in it is overwritten)" in capsys.readouterr().err
+    assert (tmp_path / "used" / "notes.txt").read_text() == "mine"
