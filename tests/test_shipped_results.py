@@ -129,3 +129,35 @@ def test_the_results_readmes_are_what_their_script_writes(tmp_path, monkeypatch)
     assert "10 seeds a row on\ndense traffic, 100 test episodes a seed" in head
     retrained = (copy / "README.md").read_text()
     assert "saved no agent during training" not in retrained and "## Episode streams" in retrained
+
+
+def _snapshot_table():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("snapshot_table", ROOT / "scripts" / "snapshot_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_snapshot_table_is_what_its_script_writes():
+    script = _snapshot_table()
+    assert script.START + "\n" + script.markdown() + "\n" + script.END in script.README.read_text()
+
+
+def test_a_snapshot_is_paired_only_with_the_same_run_trained_on(tmp_path, monkeypatch):
+    script = _snapshot_table()
+    snapshot = ROOT / "data" / "snapshots" / "sac-empty-s0-40k"
+    monkeypatch.setattr(script, "RESULTS", tmp_path)
+    assert script.later(snapshot) == "none: no sac-empty-s0 in data/results"
+    run = tmp_path / "sac-empty-s0"
+    shutil.copytree(ROOT / "data" / "results" / "sac-empty-s0", run, ignore=shutil.ignore_patterns("*.pt"))
+    assert script.later(snapshot) == "200k: goal in 50 of 50"
+    config = json.loads((run / "config.json").read_text())
+    config["env_kwargs"]["config"] = {"observation_config": {"vae": "data/vae-paper/vae.pt"}}  # a retrained run
+    (run / "config.json").write_text(json.dumps(config))
+    assert script.later(snapshot) == "none: data/results/sac-empty-s0 is another run (other settings)"
+    episodes = pd.DataFrame({"checkpoint_name": ["goal", "desired_exit", "goal"], "termination": ["goal", "time_limit", "goal"],
+                             "length": [210, 500, 214]})
+    assert script.endings(episodes) == ("2 of 3 reach goal and end by goal (210 to 214 decisions); "
+                                        "1 of 3 reach desired_exit and end at the time limit (500 decisions)")
