@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from drlurban.experiments.marked_text import replace_between
+
 ROOT = Path(__file__).resolve().parent.parent
 SNAPSHOTS = ROOT / "data" / "snapshots"
 RESULTS = ROOT / "data" / "results"
@@ -70,12 +72,10 @@ def markdown() -> str:
 
 def main() -> None:
     argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
-    text = README.read_text()
-    if text.count(START) != 1 or text.count(END) != 1:
-        raise SystemExit(f"{README} must hold the table markers {START!r} and {END!r} once each")
-    head, rest = text.split(START, 1)
-    _, tail = rest.split(END, 1)
-    README.write_text(head + START + "\n" + markdown() + "\n" + END + tail)
+    try:
+        README.write_text(replace_between(README.read_text(), START, END, "\n" + markdown() + "\n", str(README)))
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
     print(f"wrote the snapshot table into {README}")
 
 

@@ -23,6 +23,7 @@ import pandas as pd
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from drlurban.experiments.marked_text import replace_between  # noqa: E402
 from drlurban.vae.metrics import report_table  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -75,12 +76,10 @@ def markdown() -> str:
 
 
 def main() -> None:
-    text = README.read_text()
-    if START not in text or END not in text:
-        raise SystemExit(f"{README} lacks the table markers {START!r} and {END!r}")
-    head, rest = text.split(START, 1)
-    _, tail = rest.split(END, 1)
-    README.write_text(head + START + "\n" + markdown() + "\n" + END + tail)
+    try:
+        README.write_text(replace_between(README.read_text(), START, END, "\n" + markdown() + "\n", str(README)))
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
     print(f"wrote the held-out table into {README}")
 
 

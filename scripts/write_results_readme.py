@@ -22,6 +22,7 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from drlurban.experiments import findings  # noqa: E402
+from drlurban.experiments.marked_text import replace_between  # noqa: E402
 from drlurban.experiments.results_table import (failure_table, format_failures, format_table, load_runs, markdown_table,  # noqa: E402
                                     success_table)
 
@@ -159,10 +160,10 @@ def aim_sentences(runs: list[dict]) -> list[str]:
 def replace_block(text: str, block: str, where: str) -> str:
     """`text` with the part from README_BEGIN to README_END replaced by `block` (which holds
     both); a text without exactly one such part is refused, naming `where`."""
-    if text.count(README_BEGIN) != 1 or text.count(README_END) != 1 or text.index(README_BEGIN) > text.index(README_END):
-        raise SystemExit(f"{where} must hold the lines {README_BEGIN!r} and {README_END!r} once each, in that order, "
-                         "around its results")
-    return text[:text.index(README_BEGIN)] + block + text[text.index(README_END) + len(README_END):]
+    try:
+        return replace_between(text, README_BEGIN, README_END, block[len(README_BEGIN):-len(README_END)], where)
+    except ValueError as error:
+        raise SystemExit(f"{error}, around its results") from None
 
 
 def run_rows(runs: list[dict]) -> pd.DataFrame:

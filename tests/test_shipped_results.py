@@ -116,7 +116,7 @@ def test_the_results_readmes_are_what_their_script_writes(tmp_path, monkeypatch)
     block = script.readme_results(script.load_runs(shipped))
     assert block in readme.read_text() and block.startswith(script.README_BEGIN) and block.endswith(script.README_END)
     readme.write_text("no markers here")
-    with pytest.raises(SystemExit, match="must hold the lines"):
+    with pytest.raises(SystemExit, match="must hold the marker lines"):
         script.main(["--results", str(copy), "--readme", str(readme)])
     from drlurban.experiments import reproduce
 
@@ -161,3 +161,13 @@ def test_a_snapshot_is_paired_only_with_the_same_run_trained_on(tmp_path, monkey
                              "length": [210, 500, 214]})
     assert script.endings(episodes) == ("2 of 3 reach goal and end by goal (210 to 214 decisions); "
                                         "1 of 3 reach desired_exit and end at the time limit (500 decisions)")
+
+
+def test_a_scripts_part_of_a_file_goes_between_its_markers_or_nowhere():
+    from drlurban.experiments.marked_text import replace_between
+
+    text = "prose\n<!-- a -->\nold\n<!-- b -->\nmore prose\n"
+    assert replace_between(text, "<!-- a -->", "<!-- b -->", "\nnew\n", "f.md") == "prose\n<!-- a -->\nnew\n<!-- b -->\nmore prose\n"
+    for bad in ("prose only\n", text + "<!-- a -->\n", "<!-- b -->\n<!-- a -->\n"):
+        with pytest.raises(ValueError, match=r"f.md must hold the marker lines '<!-- a -->' and '<!-- b -->' once each, in that order"):
+            replace_between(bad, "<!-- a -->", "<!-- b -->", "new", "f.md")
