@@ -79,7 +79,8 @@ def format_record(name: str, fields: dict[str, str], headlines: list[str], outpu
 def read_record(path: Path) -> tuple[dict[str, str], list[str]]:
     """A record's fields and headlines, as `format_record` wrote them."""
     text = path.read_text()
-    fields = dict(re.findall(r"^\| ([^|]+?) \| (.*) \|$", text, flags=re.M))
+    header = text.split("## Result", 1)[0]  # the output below may hold lines of its own that look like rows
+    fields = dict(re.findall(r"^\| ([^|]+?) \| (.*) \|$", header, flags=re.M))
     missing = [key for key in FIELDS if key not in fields]
     if missing:
         raise ValueError(f"{path} is not a benchmark record: no {', '.join(missing)} (expected the fields {FIELDS})")
