@@ -23,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from drlurban.experiments import findings  # noqa: E402
 from drlurban.experiments.marked_text import replace_between  # noqa: E402
-from drlurban.experiments.results_table import (failure_table, format_failures, format_table, load_runs, markdown_table,  # noqa: E402
-                                    success_table)
+from drlurban.experiments.results_table import (failure_table, format_failures, format_table, load_runs,  # noqa: E402
+                                                 markdown_table, success_table, training_seconds)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -170,12 +170,11 @@ def run_rows(runs: list[dict]) -> pd.DataFrame:
     rows = []
     for run in runs:
         summary = run["summary"]
-        progress = pd.read_csv(run["folder"] / "progress.csv")
-        seconds = float(progress["wall_time"].iloc[-1])
+        decisions, seconds = training_seconds(run["folder"] / "progress.csv")
         rows.append({
-            "run": run["folder"].name, "decisions": int(progress["step"].iloc[-1]),
+            "run": run["folder"].name, "decisions": decisions,
             "training wall-clock [min]": round(seconds / 60, 1),
-            "decisions per second": round(progress["step"].iloc[-1] / seconds, 1),
+            "decisions per second": round(decisions / seconds, 1),
             "goal": f"{summary['reach']['goal']:.0%}", "command": f"`{summary.get('command')}`",
         })
     return pd.DataFrame(rows)
@@ -184,7 +183,7 @@ def run_rows(runs: list[dict]) -> pd.DataFrame:
 def totals(runs: list[dict]) -> str:
     """The sweep's cost in one sentence: its runs' training wall-clock summed (each run on one
     core, beside another run), and their scoring where the summaries record it."""
-    training = sum(float(pd.read_csv(run["folder"] / "progress.csv")["wall_time"].iloc[-1]) for run in runs) / 3600
+    training = sum(training_seconds(run["folder"] / "progress.csv")[1] for run in runs) / 3600
     scored = [float(run["summary"]["score_seconds"]) for run in runs if "score_seconds" in run["summary"]]
     scoring = (f"; scoring {sum(scored) / 3600:.1f} hours more, over the {len(scored)} run(s) that record it "
                "(`score_seconds`)" if scored else "; no run records its scoring time")

@@ -249,9 +249,10 @@ def summary_table(results: Path = RESULTS) -> pd.DataFrame:
 
 
 def training_minutes(folder: Path) -> float:
-    """A run's training wall-clock in minutes: the last `wall_time` of its progress.csv (over every
-    command that trained it, its evaluations during training included, its final scoring not)."""
-    return float(pd.read_csv(Path(folder) / "progress.csv")["wall_time"].iloc[-1]) / 60
+    """A run's training wall-clock in minutes (`results_table.training_seconds`)."""
+    from drlurban.experiments.results_table import training_seconds
+
+    return training_seconds(Path(folder) / "progress.csv")[1] / 60
 
 
 def _summary_row(comparison: str, stream: str, v: str, variants: tuple[str, ...], runs: list[dict]) -> dict:

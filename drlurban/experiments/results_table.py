@@ -38,6 +38,20 @@ def checkpoint_share(seeds: list[np.ndarray], k: int) -> tuple[float, float, flo
     return two_level_interval([np.asarray(c) >= k for c in seeds])
 
 
+def training_seconds(progress_csv: Path, at_step: int | None = None) -> tuple[int, float] | None:
+    """(decisions, seconds) of a run's learning curve at its last row (at or before `at_step`),
+    or None without one: its training wall-clock, over every command that trained it, the
+    evaluations during training included, the final scoring not (`wall_time`)."""
+    if not progress_csv.is_file():
+        return None
+    curve = pd.read_csv(progress_csv, usecols=["step", "wall_time"])
+    if at_step is not None:
+        curve = curve[curve["step"] <= at_step]
+    if curve.empty:
+        return None
+    return int(curve["step"].iloc[-1]), float(curve["wall_time"].iloc[-1])
+
+
 def load_runs(results: Path) -> list[dict]:
     """One entry per finished job: its summary, its folder and its per-episode checkpoints
     (`checkpoints`: of the published agent; `last_checkpoints`: of the last agent, where the

@@ -25,19 +25,7 @@ import pandas as pd
 
 from drlurban.agents.run_folder import committed_step
 from drlurban.experiments.jobs import Job, candidates, published
-
-
-def _training_seconds(progress_csv: Path, at_step: int | None = None) -> tuple[int, float] | None:
-    """(decisions, seconds) of a run's learning curve at its last row (at or before `at_step`),
-    or None without one."""
-    if not progress_csv.is_file():
-        return None
-    curve = pd.read_csv(progress_csv, usecols=["step", "wall_time"])
-    if at_step is not None:
-        curve = curve[curve["step"] <= at_step]
-    if curve.empty:
-        return None
-    return int(curve["step"].iloc[-1]), float(curve["wall_time"].iloc[-1])
+from drlurban.experiments.results_table import training_seconds
 
 
 def job_status(jobs: list[Job], results: Path, work: Path, waiting: dict[str, str] | None = None) -> pd.DataFrame:
@@ -52,14 +40,14 @@ def job_status(jobs: list[Job], results: Path, work: Path, waiting: dict[str, st
             state = f"waits for {waiting[job.name]}"
         if published(job, results) is not None:
             state, decisions = "published", job.steps
-            measured = _training_seconds(Path(results) / job.name / "progress.csv")
+            measured = training_seconds(Path(results) / job.name / "progress.csv")
             seconds = measured[1] if measured else None
         else:
             run_dir = Path(work) / job.name
             step = committed_step(run_dir) if run_dir.is_dir() else 0
             if step:
                 state, decisions = "in progress", step
-                measured = _training_seconds(run_dir / "progress.csv", at_step=step)  # a resume goes on from there
+                measured = training_seconds(run_dir / "progress.csv", at_step=step)  # a resume goes on from there
                 seconds = measured[1] if measured else None
         rows.append({"name": job.name, "algo": job.algo, "scenario": job.scenario, "state": state,
                      "decisions": decisions, "steps": job.steps,
@@ -92,7 +80,7 @@ def pace(results_folders: list[Path]) -> dict[tuple[str, str, int], tuple[float,
     """(seconds of training a decision, runs measured) by (algo, scenario, budget in decisions),
     over the finished runs (a summary.json and a progress.csv) under `results_folders`."""
     def training(summary, folder):
-        measured = _training_seconds(folder / "progress.csv")
+        measured = training_seconds(folder / "progress.csv")
         return (measured[1], measured[0]) if measured and measured[0] > 0 else None
 
     return _per_group(results_folders, training)
