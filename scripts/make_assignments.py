@@ -53,14 +53,19 @@ def assignment_names() -> list[str]:
     return sorted(p.name for p in SOURCE.iterdir() if (p / f"{p.name}.ipynb").is_file())
 
 
+def otter_env() -> dict:
+    """The environment of an Otter command: the checks run in a kernel started by Otter, which
+    must import this checkout's drlurban."""
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+
+
 def otter_assign(name: str, result: Path, run_tests: bool = True) -> None:
     """`otter assign` on one instructor notebook into `result` (its student/ and autograder/)."""
     command = [sys.executable, "-m", "otter", "assign"]
     if not run_tests:
         command.append("--no-run-tests")
     command += [str(SOURCE / name / f"{name}.ipynb"), str(result)]
-    # The checks run in a kernel started by Otter: it must import this checkout's drlurban.
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+    env = otter_env()
     done = subprocess.run(command, env=env, capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"otter assign failed for {name}:\n{done.stdout}{done.stderr}")
@@ -98,7 +103,7 @@ def grade(name: str, out: Path, graded: Path) -> subprocess.CompletedProcess:
     """`otter run` of the committed student notebook of `name` with the autograder made under
     `out`; Otter writes `results.json` into `graded`."""
     notebook = ASSIGNMENTS / "student" / name / f"{name}.ipynb"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+    env = otter_env()
     return subprocess.run(
         [sys.executable, "-m", "otter", "run", "--no-logo", "-o", str(graded),
          "-a", str(out / "autograder" / name / f"{name}-autograder.zip"), str(notebook)],

@@ -8,7 +8,6 @@ for those that pass the visible checks, a hidden one."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -22,7 +21,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import make_assignments  # noqa: E402
 
 NAMES = make_assignments.assignment_names()
-ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+ENV = make_assignments.otter_env()
 
 
 def test_seven_assignments_each_handed_out():
