@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import re
 import sys
 from pathlib import Path
@@ -159,3 +160,74 @@ def test_the_fresh_clone_check_refuses_a_missing_interpreter_and_a_used_folder(t
         fresh.main(["--python", sys.executable, "--work", str(tmp_path / "used")])
     assert "is not empty; give a new or empty folder (nothing in it is overwritten)" in capsys.readouterr().err
     assert (tmp_path / "used" / "notes.txt").read_text() == "mine"
+
+
+def toy_notebook(path, cells):
+    import nbformat
+
+    notebook = nbformat.v4.new_notebook()
+    notebook.cells = [nbformat.v4.new_markdown_cell("# a toy")] + [nbformat.v4.new_code_cell(c) for c in cells]
+    nbformat.write(notebook, path)
+    return path
+
+
+def test_a_notebook_is_timed_with_its_budgets_environment_and_left_unwritten(tmp_path, monkeypatch):
+    timings = load_script("notebook_timings")
+    toy = toy_notebook(tmp_path / "toy.ipynb", [
+        "import os, time\nseen = os.environ.get('CI')",
+        "time.sleep(0.5)\n",
+        "open('ci.txt', 'w').write(str(seen))",
+    ])
+    before = toy.read_text()
+    monkeypatch.setenv("CI", "kept")
+    for ci, expected in ((None, "None"), ("true", "true")):
+        seconds, number, line, slowest = timings.time_notebook(toy, ci, timeout=60)
+        assert (tmp_path / "ci.txt").read_text() == expected, "the kernel runs with the budgets' CI"
+        assert number == 3 and line == "time.sleep(0.5)" and 0.5 <= slowest <= seconds
+    assert toy.read_text() == before, "the notebook file is not written"
+    assert os.environ["CI"] == "kept", "the caller's CI is restored"
+
+
+def test_a_failing_notebook_names_its_cell_and_records_nothing(tmp_path, monkeypatch):
+    timings = load_script("notebook_timings")
+    toy = toy_notebook(tmp_path / "toy.ipynb", ["x = 1", "raise RuntimeError('broken cell')"])
+    with pytest.raises(SystemExit, match=r"toy.ipynb failed at cell 3; nothing recorded:[\s\S]*broken cell"):
+        timings.time_notebook(toy, "true", timeout=60)
+
+
+def test_a_notebook_timing_record_replaces_only_its_budgets_part(tmp_path, capsys):
+    timings = load_script("notebook_timings")
+    record = tmp_path / "timings.md"
+    fields = {"command": "python scripts/notebook_timings.py --record", "date": "2026-01-01 00:00 UTC",
+              "commit": "abc1234", "CPU": "a CPU, 2 cores, torch AVX2", "load": "0.10 at the start, 1.00 at the end"}
+    full = timings.format_part("full", [("04_ddqn", 300.4, 12, "history = train(...)", 250.6),
+                                        ("05_td3", 100.0, 3, "import x | y", 50.0)], fields)
+    assert "| `04_ddqn` | 300 | 12: `history = train(...)` | 251 |" in full
+    assert "| `05_td3` | 100 | 3: `import x / y` | 50 |" in full and "| all | 400 | | |" in full
+    timings.write_record("full", full, record)
+    assert "(not measured yet)" in record.read_text().split(timings.marker("ci"))[1]
+    timings.write_record("ci", timings.format_part("ci", [("04_ddqn", 20.0, 12, "x", 9.0)], fields), record)
+    text = record.read_text()
+    assert full in text and "| `04_ddqn` | 20 | 12: `x` | 9 |" in text and "not measured" not in text
+    for argv, message in ((["99_none"], "no notebook '99_none' in notebooks; the series is 00_overview,"),
+                          (["04_ddqn", "--record"], "--record times the whole series in one run"),
+                          (["--timeout", "0"], "--timeout 0: give a positive number of seconds")):
+        with pytest.raises(SystemExit):
+            timings.main(argv)
+        assert message in capsys.readouterr().err
+
+
+def test_the_notebooks_running_times_come_from_the_timing_record():
+    timings = load_script("notebook_timings")
+    text = timings.RECORD.read_text()
+    assert text.startswith(timings.HEADER)
+    for budgets, (heading, _) in timings.BUDGETS.items():
+        part = text.split(timings.marker(budgets))[1].split(timings.marker(budgets, end=True))[0]
+        assert part.startswith(f"## {heading}\n"), "run python scripts/notebook_timings.py [--ci] --record"
+        rows = re.findall(r"^\| `(\w+)` \| (\d+) \| (\d+): `.*` \| (\d+) \|$", part, flags=re.M)
+        assert [name for name, *_ in rows] == timings.series(), budgets
+    readme = (ROOT / "README.md").read_text()
+    assert "notebooks/timings.md" in readme[:3000]
+    typed = re.compile(r"few minutes|better part of|minutes on a laptop|seconds, not hours", re.I)
+    for path in [ROOT / "README.md", *sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))]:
+        assert not typed.search(path.read_text()), f"{path.name} types a running time of its own"
