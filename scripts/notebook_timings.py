@@ -125,9 +125,7 @@ def write_record(budgets: str, part: str, record: Path = RECORD) -> None:
     """Put `part` between its budgets' markers in `record`, keeping the other part."""
     if not record.exists():
         record.write_text(HEADER + "".join(f"\n{marker(b)}(not measured yet)\n{marker(b, end=True)}" for b in BUDGETS))
-    text = record.read_text()
-    record.write_text(marked_text.replace_between(text, marker(budgets), marker(budgets, end=True), part,
-                                                  str(record.relative_to(ROOT) if record.is_relative_to(ROOT) else record)))
+    marked_text.rewrite_between(record, marker(budgets), marker(budgets, end=True), part)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from drlurban.experiments.marked_text import replace_between
+from drlurban.experiments.marked_text import rewrite_between
 
 ROOT = Path(__file__).resolve().parent.parent
 SNAPSHOTS = ROOT / "data" / "snapshots"
@@ -72,10 +72,7 @@ def markdown() -> str:
 
 def main() -> None:
     argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
-    try:
-        README.write_text(replace_between(README.read_text(), START, END, "\n" + markdown() + "\n", str(README)))
-    except ValueError as error:
-        raise SystemExit(str(error)) from None
+    rewrite_between(README, START, END, "\n" + markdown() + "\n")
     print(f"wrote the snapshot table into {README}")
 
 

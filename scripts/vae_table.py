@@ -23,7 +23,7 @@ import pandas as pd
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from drlurban.experiments.marked_text import replace_between  # noqa: E402
+from drlurban.experiments.marked_text import rewrite_between  # noqa: E402
 from drlurban.vae.metrics import report_table  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -76,10 +76,7 @@ def markdown() -> str:
 
 
 def main() -> None:
-    try:
-        README.write_text(replace_between(README.read_text(), START, END, "\n" + markdown() + "\n", str(README)))
-    except ValueError as error:
-        raise SystemExit(str(error)) from None
+    rewrite_between(README, START, END, "\n" + markdown() + "\n")
     print(f"wrote the held-out table into {README}")
 
 

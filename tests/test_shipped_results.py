@@ -171,3 +171,16 @@ def test_a_scripts_part_of_a_file_goes_between_its_markers_or_nowhere():
     for bad in ("prose only\n", text + "<!-- a -->\n", "<!-- b -->\n<!-- a -->\n"):
         with pytest.raises(ValueError, match=r"f.md must hold the marker lines '<!-- a -->' and '<!-- b -->' once each, in that order"):
             replace_between(bad, "<!-- a -->", "<!-- b -->", "new", "f.md")
+
+
+def test_a_script_rewriting_a_file_without_its_markers_stops_and_leaves_it_as_it_was(tmp_path):
+    from drlurban.experiments.marked_text import rewrite_between
+
+    written = tmp_path / "f.md"
+    written.write_text("prose\n<!-- a -->\nold\n<!-- b -->\n")
+    rewrite_between(written, "<!-- a -->", "<!-- b -->", "\nnew\n")
+    assert written.read_text() == "prose\n<!-- a -->\nnew\n<!-- b -->\n"
+    written.write_text("prose only\n")
+    with pytest.raises(SystemExit, match=r"f.md must hold the marker lines"):
+        rewrite_between(written, "<!-- a -->", "<!-- b -->", "\nnew\n")
+    assert written.read_text() == "prose only\n"
