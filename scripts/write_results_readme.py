@@ -37,7 +37,8 @@ Made on 2 CPU cores (a torch thread a run) with the VAE of the paper's budget
 (`data/vae-paper/`; its SHA-256 in each run's `config.json`). What the paper leaves open came
 from the validation-stream studies of `data/ablations/` (`ablations.choose`): {choices}.
 A row's seeds so far are in the line under each table; the plan's are {seeds} seeds a row on
-dense traffic, {test_episodes} test episodes a seed, 200 000 decisions a run.
+dense traffic, {test_episodes} test episodes a seed, {budgets} (`budgets.DENSE_STEPS`: the README's
+"How long each run trains").
 
 Each folder holds the learning curve (`progress.csv`), one row per test episode of the
 selected agent (`episodes.csv`) and of the last one (`last_episodes.csv`), the selected agent
@@ -62,7 +63,7 @@ Each folder holds the learning curve (`progress.csv`), one row per test episode
 (success at each checkpoint, termination causes, collision kinds, the command). The paper's
 settings where it gives one, ours where it gives none (DDQN's discount, loss and steering
 levels, SAC's temperature: the README's agents section; each run's settings are in its
-`config.json`); the plan's budget is 200 000 decisions a run.
+`config.json`); each run's budget is in the table of the runs, below.
 
 ## Episode streams
 
@@ -101,7 +102,7 @@ at all. How many seeds a comparison needs: `power.md` (`python scripts/power.py`
 ## The selected agent and the last one
 
 From now on a run saves its agent every 20 000 decisions, and after training the agents saved
-in the last half (at or after 100 000 of 200 000 decisions, the last one included) are scored
+in the last half (at or after 100 000 of 200 000 decisions, 150 000 of 300 000; the last one included) are scored
 on 50 validation episodes each; the one with the highest goal share is published as
 `model.pt` (ties: the higher share at the checkpoint before it, from the desired exit back to
 the entrance; then the later agent). It is scored on the test episodes once, and so is the last
@@ -115,11 +116,15 @@ a car ran into ours from behind; side = any other angle (from the relative posit
 
 def retraining_head() -> str:
     """The retrained table's head: the plan's seeds and episodes, the studies' choices."""
-    from drlurban.experiments import ablations, reproduce
+    from drlurban.experiments import ablations, budgets, reproduce
 
     chosen = reproduce.study_choices(ROOT / ablations.RESULTS)  # wherever the script is run from
     choices = "; ".join(f"{study}: {choice or 'not chosen yet (unfinished)'}" for study, choice in chosen.items())
-    return RETRAINING_HEAD.format(choices=choices, seeds=reproduce.PLAN_SEEDS, test_episodes=reproduce.TEST_EPISODES)
+    longer = [f"{n:,} for {row} on dense traffic".replace(",", " ") for row, n in budgets.DENSE_STEPS.items()
+              if n != budgets.BASE_STEPS]
+    budget = f"{budgets.BASE_STEPS:,} decisions a run".replace(",", " ") + "".join(f", {text}" for text in longer)
+    return RETRAINING_HEAD.format(choices=choices, seeds=reproduce.PLAN_SEEDS, test_episodes=reproduce.TEST_EPISODES,
+                                  budgets=budget)
 
 
 README_BEGIN = "<!-- results: written by `python scripts/write_results_readme.py` from data/results; not by hand -->"

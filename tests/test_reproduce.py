@@ -204,7 +204,10 @@ def test_the_plan_retrains_every_row_on_the_paper_budget_vae_seed_by_seed():
     assert names[:8] == ["sac-dense-s0", "td3-dense-s0", "ddqn-dense-s0", "sac-dense-motion-s0", "sac-empty-s0",
                          "td3-empty-s0", "ddqn-empty-s0", "ddpg-empty-s0"]  # every row's seed 0 first
     assert [job.seed for job in jobs] == sorted(job.seed for job in jobs)
-    assert all(job.steps == 200_000 and job.episodes == TEST_EPISODES == 100 and job.stream == "test" for job in jobs)
+    assert all(job.episodes == TEST_EPISODES == 100 and job.stream == "test" for job in jobs)
+    # 200k decisions a run; TD3's and the motion row's dense runs 300k, their curves still rising at 200k
+    assert {job.name: job.steps for job in jobs if job.steps != 200_000} == {
+        f"{row}-s{seed}": 300_000 for row in ("td3-dense", "sac-dense-motion") for seed in range(PLAN_SEEDS)}
     assert PLAN_VAE == "data/vae-paper/vae.pt"
     for job in jobs:
         vae = job.env_config.get("observation_config", {}).get("vae")

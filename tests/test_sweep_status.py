@@ -40,7 +40,8 @@ def in_progress(work: Path, job: Job, step: int, seconds: float) -> None:
 def test_each_job_is_published_in_progress_not_started_or_waiting_and_the_rest_is_estimated_at_the_finished_pace(tmp_path):
     """The published job counts its training hours and none to go; the one in progress its
     committed decision and its remaining decisions at the pace of the published runs of its
-    algorithm, scenario and budget; a group without a finished run is named, not guessed."""
+    algorithm, scenario and budget, or of the longest shorter budget where none has its own (a
+    pace a decision); a group without a finished run is named, not guessed."""
     results, work = tmp_path / "results", tmp_path / "work"
     done, running, fresh, other, later = (Job("sac", "dense", 0, STEPS), Job("sac", "dense", 1, STEPS), Job("sac", "dense", 2, STEPS),
                                           Job("td3", "dense", 0, STEPS), Job("sac", "dense", 3, 2 * STEPS))
@@ -54,11 +55,15 @@ def test_each_job_is_published_in_progress_not_started_or_waiting_and_the_rest_i
     assert rows.loc[done.name, "hours_to_go"] == 0.0
     assert rows.loc[running.name, "hours_to_go"] == pytest.approx(750 * 3.6 / 3600)
     assert rows.loc[fresh.name, "hours_to_go"] == pytest.approx(1.0)
-    assert pd.isna(rows.loc[other.name, "hours_to_go"]) and pd.isna(rows.loc[later.name, "hours_to_go"])  # no td3 run, no run of 2000
+    assert pd.isna(rows.loc[other.name, "hours_to_go"])  # no td3 run
+    assert rows.loc[later.name, "hours_to_go"] == pytest.approx(2 * STEPS * 3.6 / 3600)  # no run of 2000: the 1000s' pace
     assert lines[0] == "1 of 5 jobs published, 1 in progress, 2 not started, 1 waits for sac_entropy"
-    assert lines[2].startswith("to go: about 1.8 core-hours (about 0.9 hours with 2 runs at a time): training 1.8 (some not "
+    assert lines[2].startswith("to go: about 3.8 core-hours (about 1.9 hours with 2 runs at a time): training 3.8 (some not "
                                "counted), scoring 0.0 (some not counted)")
-    assert "  td3 on dense, 1,000 decisions: training not counted (no finished run of that budget); scoring not counted" in "\n".join(lines)
+    assert (f"  sac on dense, 2,000 decisions: training 3.6000 s a decision (1 run of {results}, of 1,000 decisions)"
+            in "\n".join(lines))
+    assert ("  td3 on dense, 1,000 decisions: training not counted (no finished run of that budget or a shorter one); "
+            "scoring not counted" in "\n".join(lines))
 
 
 def test_a_published_run_of_another_budget_or_stream_is_not_counted_as_the_jobs(tmp_path):

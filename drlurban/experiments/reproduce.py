@@ -10,7 +10,8 @@ stream by the ablation studies (`ablations.choose`), never on test episodes: DDQ
 set, temperature, reward scale and epsilon on the empty roundabout by the `ddqn_empty` study,
 its temperature and discount on dense traffic by `ddqn_dense` (built on `ddqn_empty`'s choice),
 SAC's temperature (fixed or learned) by `sac_entropy`, the motion row's state by `perception`
-(its temperature that of the perception study's runs, fixed). A row's runs on a scenario take
+(its temperature that of the perception study's runs, fixed). A run trains 200k decisions,
+longer on dense traffic where the row's learning curve still rose at 200k (`budgets`). A row's runs on a scenario take
 the studies run on that scenario, where the row has any (`Row.studies_on`). For a row whose
 study is unfinished, `reproduce` first runs the study's unfinished runs (into `--ablations`),
 then the plan; with `--no-studies` (and `plan()` itself) it refuses the row, naming the command
@@ -44,7 +45,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from drlurban.experiments import ablations
+from drlurban.experiments import ablations, budgets
 from drlurban.experiments.jobs import Job, SettingsChanged
 from drlurban.experiments.runners import add_backend_arguments, make_runner
 from drlurban.sim.checks import positive_int
@@ -59,7 +60,7 @@ PLAN_SEEDS = 10
 TEST_EPISODES = 100
 EMPTY_SEEDS = 3  # each algorithm on the empty roundabout (the paper shows curves, no table)
 PLAN_RESULTS = Path("data/retraining")  # until the retrained table replaces data/results
-FULL_STEPS = 200_000
+FULL_STEPS = budgets.BASE_STEPS  # a run's decisions; some dense rows train longer (budgets.DENSE_STEPS)
 #: The arithmetic of the plan's encoder and greedy actions (the latent observation's and every
 #: agent's `precision`): in float64 the published episodes repeat on any x86-64 CPU (the
 #: simulation's numpy loops as drlurban.sim.numpy_loops sets them), where float32 rounds by the
@@ -151,7 +152,8 @@ def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
     `choices`: the studies' choices (default `study_choices()`); a chosen row whose study is
     unfinished raises StudyUnfinished.
 
-    Full budget: 200k decisions a run (the paper trained 140 to 200 "epochs" of unstated
+    Full budget: 200k decisions a run, more on dense traffic where a row's learning curve
+    still rose at 200k (`budgets.steps`: the paper trained 140 to 200 "epochs" of unstated
     size), TEST_EPISODES test episodes a seed; quick: 2k decisions and 5 episodes, for a
     smoke test of the whole pipeline in minutes, taking for a study that has made no choice
     yet its paper setting (its first variant), and for the perception study its motion variant.
@@ -192,7 +194,8 @@ def plan(quick: bool = False, seeds: int | None = None, only: str | None = None,
         if settings is None:
             continue
         env, agent = settings
-        jobs.append(Job(row.algo, scenario, seed, steps, variant=row.variant, env_config=env, overrides=agent,
+        budget = steps if quick else budgets.steps(row.key, scenario)
+        jobs.append(Job(row.algo, scenario, seed, budget, variant=row.variant, env_config=env, overrides=agent,
                         eval_every=every, eval_steps=eval_steps, episodes=episodes))
     return jobs
 
@@ -202,7 +205,9 @@ def add_parsers(commands) -> None:
     p.add_argument("--quick", action="store_true", help="tiny budgets: the whole pipeline in minutes")
     p.add_argument("--seeds", type=positive_int, default=None,
                    help=f"seeds per row on dense traffic (default {PLAN_SEEDS}, data/results/power.md; 1 with --quick)")
-    p.add_argument("--steps", type=positive_int, default=None, help="decisions per run instead of the plan's (200k; 2k with --quick)")
+    p.add_argument("--steps", type=positive_int, default=None, help="decisions per run instead of the plan's (200k; on dense traffic "
+                   + ", ".join(f"{row} {n // 1000}k" for row, n in budgets.DENSE_STEPS.items() if n != budgets.BASE_STEPS)
+                   + ", budgets.DENSE_STEPS; 2k with --quick)")
     p.add_argument("--only", default=None,
                    help=f"comma-separated rows ({', '.join(r.key for r in ROWS)}), scenarios or job names (default: all)")
     add_backend_arguments(p)

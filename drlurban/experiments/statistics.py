@@ -132,6 +132,34 @@ def seed_level_interval(outcomes, resamples: int = RESAMPLES, seed: int = 0) -> 
     return (share(outcomes), *_percentiles(seed_level_resamples(outcomes, resamples, seed)))
 
 
+
+def rise_interval(before, after, resamples: int = RESAMPLES, seed: int = 0) -> tuple[float, float, float]:
+    """(rise, low, high): how much a learning curve rose between two windows of evaluations,
+    the mean over runs of (mean of `after` - mean of `before`), with its 95 % interval, a
+    two-level percentile bootstrap: the runs drawn with replacement, then within each drawn
+    run each window's evaluations with replacement, the two windows apart.
+    `before`, `after`: one array a run of its evaluations' values in each window (a share of
+    the evaluation's episodes, say). The unit within a run is the evaluation, not the episode:
+    a run's evaluations replay the same starts with a policy that changes, so they, not the
+    episodes, are the draws that differ."""
+    before, after = [np.asarray(b, dtype=float) for b in before], [np.asarray(a, dtype=float) for a in after]
+    if not before or len(before) != len(after) or any(x.size == 0 for x in before + after):
+        raise ValueError("need the same runs before and after, at least one, each with at least one evaluation "
+                         f"in each window (got {len(before)} and {len(after)} runs)")
+    rng = np.random.default_rng(seed)
+    runs = len(before)
+    drawn = rng.integers(0, runs, size=(resamples, runs))
+
+    rises = np.zeros((resamples, runs))  # one per drawn run of each resample, its windows drawn anew
+    for run in range(runs):
+        slots = drawn == run
+        for sign, values in ((1, after[run]), (-1, before[run])):
+            picks = rng.integers(0, values.size, size=(int(slots.sum()), values.size))
+            rises[slots] += sign * values[picks].mean(axis=1)
+    draws = rises.mean(axis=1)
+    observed = float(np.mean([a.mean() - b.mean() for a, b in zip(after, before)]))
+    return (observed, *_percentiles(draws))
+
 @dataclass(frozen=True)
 class Comparison:
     """Ours minus a published share: the observed difference, its 95 % bootstrap interval

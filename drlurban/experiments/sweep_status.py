@@ -6,7 +6,8 @@ budget and stream), in progress (the decision of its run folder's committed chec
 the work folder, from which a restarted sweep resumes) or not started; and the hours of
 training it has taken (the last `wall_time` of its progress.csv: the evaluations during
 training included, the scoring after it not). From the published runs, the pace of a decision
-for each algorithm, scenario and budget (their training seconds over their decisions) and of
+for each algorithm, scenario and budget (their training seconds over their decisions; a budget
+with no finished run takes the longest shorter one's) and of
 a scored episode (their `score_seconds` over the episodes their scoring drove), and from those
 what is still to go: each unfinished job's remaining decisions, and the episodes its scoring
 will drive (the selection's validation episodes, the test episodes of the selected and the last
@@ -123,18 +124,35 @@ def _first_measured(measure, folders: tuple) -> dict:
     return found
 
 
+def _with_shorter_budgets(found: dict, keys) -> dict:
+    """`found` (a measure by (algo, scenario, budget)) with each of `keys` that has no run of its
+    own budget given the measure of the longest shorter budget of its algorithm and scenario
+    (a 300k run at the pace of the 200k ones), its source marked with that budget."""
+    filled = dict(found)
+    for algo, scenario, steps in keys:
+        if (algo, scenario, steps) in found:
+            continue
+        shorter = [k for k in found if k[:2] == (algo, scenario) and k[2] < steps]
+        if shorter:
+            budget = max(k[2] for k in shorter)
+            rate, n, where = found[(algo, scenario, budget)]
+            filled[(algo, scenario, steps)] = (rate, n, f"{where}, of {budget:,} decisions")
+    return filled
+
+
 def sweep_status(jobs: list[Job], results: Path, work: Path, reference: tuple[Path, ...] = (),
                  workers: int = 2, waiting: dict[str, str] | None = None) -> tuple[pd.DataFrame, list[str]]:
     """`job_status`'s table with `hours_to_go`, the training still to go at the `pace` of the
     sweep's own published runs, else of the first of the `reference` folders with runs of the
-    same algorithm, scenario and budget, and `score_hours`, the scoring of an unpublished job
-    (`episodes_to_score` at the `scoring_pace` found the same way); None where no run measures
-    it. Also the summary lines `format_status` prints (the wall-clock to go with `workers` runs
+    same algorithm, scenario and budget (none of that budget: of the longest shorter one), and
+    `score_hours`, the scoring of an unpublished job (`episodes_to_score` at the `scoring_pace`
+    found the same way); None where no run measures it. Also the summary lines `format_status` prints (the wall-clock to go with `workers` runs
     at a time)."""
     table = job_status(jobs, results, work, waiting)
     folders = (results, *reference)
-    rates, scoring = _first_measured(pace, folders), _first_measured(scoring_pace, folders)
     keys = [(r.algo, r.scenario, r.steps) for r in table.itertuples()]
+    rates = _with_shorter_budgets(_first_measured(pace, folders), keys)
+    scoring = _with_shorter_budgets(_first_measured(scoring_pace, folders), keys)
     table["hours_to_go"] = [(row.steps - row.decisions) * rates[key][0] / 3600 if key in rates else None
                             for row, key in zip(table.itertuples(), keys)]
     table["score_hours"] = [0.0 if row.state == "published" else
@@ -159,7 +177,7 @@ def sweep_status(jobs: list[Job], results: Path, work: Path, reference: tuple[Pa
                 rate, n, where = rates[key]
                 training = f"training {rate:.4f} s a decision ({n} run{'s' * (n > 1)} of {where})"
             else:
-                training = "training not counted (no finished run of that budget)"
+                training = "training not counted (no finished run of that budget or a shorter one)"
             if key in scoring:
                 rate, n, where = scoring[key]
                 scored = f"scoring {rate:.2f} s an episode ({n} run{'s' * (n > 1)} of {where})"
