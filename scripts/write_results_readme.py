@@ -7,7 +7,10 @@ episodes ended (drlurban.experiments.findings), so that no result there is typed
 
     python scripts/write_results_readme.py [--results data/results] [--readme README.md]
 
-Run it after `python -m drlurban reproduce ...` has published new runs.
+Run it after `python -m drlurban reproduce ...` has published new runs. The head follows the
+runs: the plan's (each published a selected agent) get the retrained table's, "in progress"
+until every job of the plan is there (`--retraining`: the plan's folder, data/retraining, while
+it fills), the shipped runs of the CPU-budget VAE theirs.
 """
 
 from __future__ import annotations
@@ -28,11 +31,11 @@ from drlurban.experiments.results_table import (failure_table, format_failures, 
 
 ROOT = Path(__file__).resolve().parent.parent
 
-RETRAINING_HEAD = """# The retrained table (in progress)
+RETRAINING_HEAD = """# The retrained table{progress}
 
-Written by `python scripts/write_results_readme.py --retraining` from the runs in this folder:
+Written by `{command}` from the runs in this folder:
 the plan of `python -m drlurban reproduce` (the README's "Reproducing the paper";
-`drlurban/experiments/reproduce.py`), which replaces `data/results/` once every run is here.
+`drlurban/experiments/reproduce.py`){replaces}.
 Made on 2 CPU cores (a torch thread a run) with the VAE of the paper's budget
 (`data/vae-paper/`; its SHA-256 in each run's `config.json`). What the paper leaves open came
 from the validation-stream studies of `data/ablations/` (`ablations.choose`): {choices}.
@@ -114,17 +117,39 @@ KINDS = """Collision kinds: rear_end = our car ran into a car ahead going its wa
 a car ran into ours from behind; side = any other angle (from the relative position and heading at impact)."""
 
 
-def retraining_head() -> str:
-    """The retrained table's head: the plan's seeds and episodes, the studies' choices."""
+def plan_runs(runs: list[dict]) -> bool:
+    """Whether `runs` are the plan's: each published a selected agent (the shipped runs of the
+    CPU-budget VAE saved none)."""
+    return all("selection" in run["summary"] for run in runs)
+
+
+def plan_complete(runs: list[dict]) -> bool:
+    """Whether every job of the plan is among `runs` (False while a study has not chosen yet)."""
+    from drlurban.experiments import ablations, reproduce
+
+    try:
+        jobs = reproduce.plan(choices=reproduce.study_choices(ROOT / ablations.RESULTS))
+    except reproduce.StudyUnfinished:
+        return False
+    return {job.name for job in jobs} <= {run["folder"].name for run in runs}
+
+
+def retraining_head(runs: list[dict], results: Path) -> str:
+    """The retrained table's head: the plan's seeds and episodes, the studies' choices; "in
+    progress" until every job of the plan is in `results`."""
     from drlurban.experiments import ablations, budgets, reproduce
 
+    shipped = results.resolve() == (ROOT / "data" / "results").resolve()
+    command = "python scripts/write_results_readme.py" + ("" if shipped else f" --results {results}")
     chosen = reproduce.study_choices(ROOT / ablations.RESULTS)  # wherever the script is run from
     choices = "; ".join(f"{study}: {choice or 'not chosen yet (unfinished)'}" for study, choice in chosen.items())
     longer = [f"{n:,} for {row} on dense traffic".replace(",", " ") for row, n in budgets.DENSE_STEPS.items()
               if n != budgets.BASE_STEPS]
     budget = f"{budgets.BASE_STEPS:,} decisions a run".replace(",", " ") + "".join(f", {text}" for text in longer)
     return RETRAINING_HEAD.format(choices=choices, seeds=reproduce.PLAN_SEEDS, test_episodes=reproduce.TEST_EPISODES,
-                                  budgets=budget)
+                                  budgets=budget, command=command,
+                                  progress="" if plan_complete(runs) else " (in progress)",
+                                  replaces="" if shipped else ", which replaces `data/results/` once every run is here")
 
 
 README_BEGIN = "<!-- results: written by `python scripts/write_results_readme.py` from data/results; not by hand -->"
@@ -200,7 +225,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, default=None,
                         help="default data/results (data/retraining with --retraining)")
-    parser.add_argument("--retraining", action="store_true", help="the retrained table in progress (its own head)")
+    parser.add_argument("--retraining", action="store_true", help="the retrained table in progress: --results "
+                                                                     "data/retraining")
     parser.add_argument("--readme", type=Path, default=None,
                         help="the README whose results block to rewrite (default: the project's README.md for "
                              "data/results, none for other folders)")
@@ -210,7 +236,8 @@ def main(argv=None) -> int:
     if not runs:
         raise SystemExit(f"no finished runs in {results}")
     streams = INTRO[INTRO.index("## Episode streams"):].replace(SHIPPED_ONLY, "")
-    parts = [retraining_head() + "\n" + streams if args.retraining else INTRO]
+    # the plan's runs (each with a selected agent) get the retrained table's head, wherever they are
+    parts = [retraining_head(runs, results) + "\n" + streams if plan_runs(runs) else INTRO]
     for scenario, title in (("dense", "Dense traffic"), ("empty", "The empty roundabout")):
         if success_table(runs, scenario).empty:
             continue

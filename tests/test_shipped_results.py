@@ -122,13 +122,23 @@ def test_the_results_readmes_are_what_their_script_writes(tmp_path, monkeypatch)
 
     monkeypatch.setattr(reproduce, "study_choices", lambda results=None: {"ddqn_empty": "ddqn-empty-steer7",
                                                                            "perception": None})
-    script.main(["--retraining", "--results", str(copy)])
+    for summary_path in copy.glob("*/summary.json"):  # the plan's runs: each published a selected agent
+        summary = json.loads(summary_path.read_text())
+        summary_path.write_text(json.dumps({**summary, "selection": {"selected_step": summary["job"]["steps"]}}))
+    script.main(["--results", str(copy)])
     head = (copy / "README.md").read_text().split("## Episode streams")[0]
-    assert head.startswith("# The retrained table (in progress)")
+    assert head.startswith(f"# The retrained table (in progress)\n\nWritten by `python scripts/write_results_readme.py "
+                           f"--results {copy}` from the runs in this folder")
     assert "ddqn_empty: ddqn-empty-steer7; perception: not chosen yet (unfinished)" in head
-    assert "10 seeds a row on\ndense traffic, 100 test episodes a seed" in head
+    assert "10 seeds a row on\ndense traffic, 100 test episodes a seed, 200 000 decisions a run, 300 000 for td3" in head
+    assert "which replaces `data/results/` once every run is here" in head and "shipped VAE" not in head
     retrained = (copy / "README.md").read_text()
     assert "saved no agent during training" not in retrained and "## Episode streams" in retrained
+    assert not script.plan_complete(script.load_runs(copy)), "3 seeds of 10, and studies unfinished"
+    names = sorted(p.name for p in copy.iterdir() if p.is_dir())  # every job of the plan there: no longer in progress
+    monkeypatch.setattr(script, "plan_complete", lambda runs: sorted(run["folder"].name for run in runs) == names)
+    script.main(["--results", str(copy)])
+    assert (copy / "README.md").read_text().startswith("# The retrained table\n\n")
 
 
 def _snapshot_table():
