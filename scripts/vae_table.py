@@ -6,8 +6,9 @@ Reads each shipped VAE's `vae.json` (data/vae, data/vae-paper, data/vae-velocity
 data/vae-velocity-paper; those present) and its `held_out_drives` report, which
 `scripts/ship_vae.py --held-out` or `scripts/evaluate_vae.py --record` wrote, and replaces the
 text between the README's two table markers with one column a VAE: its budget, every measure
-of `drlurban.vae.metrics.report_table` and the goals, and its training time from its
-`log.csv` (`epoch_seconds`). The figures are the files', unrounded beyond the table's digits,
+of `drlurban.vae.metrics.report_table` and the goals, the seconds its training set and its
+held-out drives took to collect (as their manifests recorded them, copied into `vae.json`), and
+its training time from its `log.csv` (`epoch_seconds`). The figures are the files', unrounded beyond the table's digits,
 so the README says what the files say.
 """
 
@@ -64,6 +65,9 @@ def markdown() -> str:
                                       for m in meta.values()) + " | |",
              "| held-out drives | " + " | ".join(f"{m['held_out_drives']['images']} images, seed "
                                                f"{m['held_out_drives']['dataset']['seed']}" for m in meta.values()) + " | |"]
+    lines.append("| collecting the bird-views (`collect-birdview`, as the dataset recorded it) | "
+                 + " | ".join(f"training set {m['dataset']['seconds']:.0f} s; held-out drives "
+                              f"{m['held_out_drives']['dataset']['seconds']:.0f} s" for m in meta.values()) + " | |")
     times = {name: training_time(ROOT / name / "log.csv") for name in names}
     lines += ["| training wall-clock (the sum of the epochs' times in log.csv) | "
               + " | ".join(times[n][0] for n in names) + " | |",
