@@ -33,6 +33,10 @@ shares): with three seeds it is about their min-max range and ignores that each 
 from 50 episodes. The success table used it until the two-level interval replaced it; it is
 kept to show the difference (notebook 09), and with one episode a seed the two coincide.
 
+`rise_interval` is the same two levels for a change along learning curves: how much the runs'
+evaluations rose from one window of training to the next (the plan's budgets,
+drlurban.experiments.budgets), the runs resampled and then each window's evaluations.
+
 `compare_with_published` says whether our share is above, below, or not distinguishable at
 95 % from a share published from a number of trials of one model (the paper's Table I: 50 a
 cell). Test: a bootstrap of the difference. Each resample is our two-level resample minus a
@@ -132,7 +136,6 @@ def seed_level_interval(outcomes, resamples: int = RESAMPLES, seed: int = 0) -> 
     return (share(outcomes), *_percentiles(seed_level_resamples(outcomes, resamples, seed)))
 
 
-
 def rise_interval(before, after, resamples: int = RESAMPLES, seed: int = 0) -> tuple[float, float, float]:
     """(rise, low, high): how much a learning curve rose between two windows of evaluations,
     the mean over runs of (mean of `after` - mean of `before`), with its 95 % interval, a
@@ -149,7 +152,6 @@ def rise_interval(before, after, resamples: int = RESAMPLES, seed: int = 0) -> t
     rng = np.random.default_rng(seed)
     runs = len(before)
     drawn = rng.integers(0, runs, size=(resamples, runs))
-
     rises = np.zeros((resamples, runs))  # one per drawn run of each resample, its windows drawn anew
     for run in range(runs):
         slots = drawn == run
@@ -159,6 +161,7 @@ def rise_interval(before, after, resamples: int = RESAMPLES, seed: int = 0) -> t
     draws = rises.mean(axis=1)
     observed = float(np.mean([a.mean() - b.mean() for a, b in zip(after, before)]))
     return (observed, *_percentiles(draws))
+
 
 @dataclass(frozen=True)
 class Comparison:

@@ -146,8 +146,8 @@ def sweep_status(jobs: list[Job], results: Path, work: Path, reference: tuple[Pa
     sweep's own published runs, else of the first of the `reference` folders with runs of the
     same algorithm, scenario and budget (none of that budget: of the longest shorter one), and
     `score_hours`, the scoring of an unpublished job (`episodes_to_score` at the `scoring_pace`
-    found the same way); None where no run measures it. Also the summary lines `format_status` prints (the wall-clock to go with `workers` runs
-    at a time)."""
+    found the same way); None where no run measures it. Also the summary lines `format_status`
+    prints (the wall-clock to go with `workers` runs at a time)."""
     table = job_status(jobs, results, work, waiting)
     folders = (results, *reference)
     keys = [(r.algo, r.scenario, r.steps) for r in table.itertuples()]
