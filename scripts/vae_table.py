@@ -2,6 +2,9 @@
 
     python scripts/vae_table.py
 
+(and the per-layer IoU of the CPU-budget VAEs on the images held out of their training sets
+into data/vae/README.md and data/vae-velocity/README.md, from their `vae.json`).
+
 Reads each shipped VAE's `vae.json` (data/vae, data/vae-paper, data/vae-velocity,
 data/vae-velocity-paper; those present) and its `held_out_drives` report, which
 `scripts/ship_vae.py --held-out` or `scripts/evaluate_vae.py --record` wrote, and replaces the
@@ -68,6 +71,9 @@ def markdown() -> str:
     lines.append("| collecting the bird-views (`collect-birdview`, as the dataset recorded it) | "
                  + " | ".join(f"training set {m['dataset']['seconds']:.0f} s; held-out drives "
                               f"{m['held_out_drives']['dataset']['seconds']:.0f} s" for m in meta.values()) + " | |")
+    lines.append("| loss of the images held out of its training set, after its last epoch (`vae.json`'s `final` "
+                 "`val_loss`, from log.csv) | " + " | ".join(f"{m['final']['val_loss']:.1f} ({spaced(m['held_out'])} images, "
+                                                          f"epoch {m['final']['epoch']:.0f})" for m in meta.values()) + " | |")
     times = {name: training_time(ROOT / name / "log.csv") for name in names}
     lines += ["| training wall-clock (the sum of the epochs' times in log.csv) | "
               + " | ".join(times[n][0] for n in names) + " | |",
@@ -79,9 +85,58 @@ def markdown() -> str:
     return "\n".join(lines)
 
 
+#: The images held out of each training set: the per-layer IoU tables of data/vae/README.md and
+#: data/vae-velocity/README.md, written from `vae.json`'s `held_out_iou` and `shipped_sample_iou`.
+SPLIT_START, SPLIT_END = "<!-- split table: written by scripts/vae_table.py -->", "<!-- end of the split table -->"
+LAYERS = ("road", "route", "others", "ego")
+
+
+def spaced(n: int) -> str:
+    """A count as the READMEs' prose writes it: 2 500."""
+    return f"{n:,}".replace(",", " ")
+
+
+def sample_size(name: str) -> int:
+    """The images of data/<name>/held_out_sample.npz."""
+    with np.load(ROOT / "data" / name / "held_out_sample.npz") as sample:
+        return len(sample[sample.files[0]])
+
+
+def split_table(name: str) -> str:
+    """The IoU per layer between a CPU-budget VAE's held-out images and their reconstructions:
+    data/vae's against its goals, data/vae-velocity's beside data/vae's (on history-only pictures)."""
+    meta = {v: json.loads((ROOT / "data" / v / "vae.json").read_text()) for v in ("vae", name)}
+    own = meta[name]
+    labels = {"road": "road", "route": "route", "others": "other vehicles, newest frame", "ego": "ego"}
+    if name == "vae":
+        lines = [f"| layer | IoU ({spaced(own['held_out'])} held-out images) | IoU (the shipped "
+                 f"{spaced(sample_size(name))}-image sample) | goal |",
+                 "|---|---|---|---|"]
+        lines += [f"| {labels[k]} | {own['held_out_iou'][k]:.3f} | {own['shipped_sample_iou'][k]:.3f} | "
+                  f"{own['iou_goals'][k]:g} |" for k in LAYERS]
+        short = [f"{labels[k]} ({own['held_out_iou'][k]:.3f} against {own['iou_goals'][k]:g})" for k in LAYERS
+                 if own["held_out_iou"][k] < own["iou_goals"][k]]
+        met = [labels[k] for k in LAYERS if own["held_out_iou"][k] >= own["iou_goals"][k]]
+        lines += ["", f"On the {spaced(own['held_out'])} held-out images, goals met: {'; '.join(met) or 'none'}. "
+                      f"Short of its goal: {'; '.join(short) or 'none'}."]
+        return "\n".join(lines)
+    labels.update(others="other vehicles, newest frame (stretched boxes)", ego="ego (stretched box)")
+    shipped = meta["vae"]
+    lines = [f"| layer | this VAE ({spaced(own['held_out'])} held-out) | this VAE (the shipped "
+             f"{spaced(sample_size(name))}-image sample) | shipped VAE, history-only pictures "
+             f"({spaced(shipped['held_out'])}) |", "|---|---|---|---|"]
+    lines += [f"| {labels[k]} | {own['held_out_iou'][k]:.3f} | {own['shipped_sample_iou'][k]:.3f} | "
+              f"{shipped['held_out_iou'][k]:.3f} |" for k in LAYERS]
+    return "\n".join(lines)
+
+
 def main() -> None:
     rewrite_between(README, START, END, "\n" + markdown() + "\n")
     print(f"wrote the held-out table into {README}")
+    for name in ("vae", "vae-velocity"):
+        readme = ROOT / "data" / name / "README.md"
+        rewrite_between(readme, SPLIT_START, SPLIT_END, "\n" + split_table(name) + "\n")
+        print(f"wrote the held-out images' IoU into {readme}")
 
 
 if __name__ == "__main__":

@@ -370,6 +370,11 @@ def test_the_vae_readme_table_is_what_its_script_writes():
     text = vae_table.README.read_text()
     assert vae_table.START + "\n" + vae_table.markdown() + "\n" + vae_table.END in text
     assert "| training wall-clock (the sum of the epochs' times in log.csv) | 18 min | 3.1 h |" in text
+    for name in ("vae", "vae-velocity"):  # and the IoU on the images held out of each CPU-budget training set
+        readme = (vae_table.ROOT / "data" / name / "README.md").read_text()
+        assert vae_table.SPLIT_START + "\n" + vae_table.split_table(name) + "\n" + vae_table.SPLIT_END in readme
+    assert "| road | 0.895 | 0.893 | 0.9 |" in vae_table.split_table("vae")
+    assert "Short of its goal: road (0.895 against 0.9)." in vae_table.split_table("vae")
 
 
 def test_epoch_times_are_read_across_resumes(tmp_path):
