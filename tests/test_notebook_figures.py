@@ -7,8 +7,8 @@ hold a widget must also hold an image of its own (the default view drawn once wi
 The notebooks that make widgets are found from their source (a cell that calls `interact` or a
 `widgets.` constructor); only those are executed here, once each, with CI=true as nbmake runs
 them (tqdm's progress bars, widgets too in a kernel, are off under CI; a cell that showed a widget
-its source does not make would fail the test). On 2 busy CPU cores the five such notebooks (01,
-02, 03, 05 and 08) executed in 70 to 100 s together.
+its source does not make would fail the test). The notebooks' own running times with CI=true:
+notebooks/timings.md.
 """
 
 from __future__ import annotations
