@@ -9,7 +9,8 @@ rule (`RULE`), applied to the runs named in `EVIDENCE`:
   studies' runs of `data/ablations/` with the settings the row trains where its study has
   chosen them (the motion row: the perception study's speed-stretched boxes), else with any of
   the row's candidate settings (SAC: either temperature; DDQN: the `ddqn_dense` variants), or,
-  for a row with none there (TD3), its shipped runs of `data/results/` on the CPU-budget VAE;
+  for a row with none there when the budgets were decided (TD3), the runs of `data/results/`
+  shipped then, on the CPU-budget VAE;
 - from each run's learning curve (`progress.csv`: the evaluations during training, one every
   5 000 decisions, on the run's own training stream, so that no validation or test episode is
   read), the goal share of its evaluations after 100 000 and up to 150 000 decisions and of
@@ -17,9 +18,9 @@ rule (`RULE`), applied to the runs named in `EVIDENCE`:
 - the rise is the mean over the runs of the second window's mean minus the first's, with the
   two-level interval of `statistics.rise_interval` (runs, then evaluations within each);
 - the curve still rises where the whole 95 % interval is above 0; then the row's dense runs
-  train 1.5 times as long. The selection publishes the best agent saved from half the budget
-  on (`jobs.select_agent`, on validation episodes), so a budget longer than a row needs costs
-  time, not results; 1.5 times, not more, because the rise was measured over 50 000
+  train 1.5 times as long. The selection scores, on validation episodes, every agent saved
+  from half the budget on (`jobs.select_agent`), the one at 200 000 among them, so a budget
+  longer than a row needs costs time rather than the shorter budget's agent; 1.5 times, not more, because the rise was measured over 50 000
   decisions, and every 100 000 more cost each of the row's seeds half a run again.
 
 The rule was written after a first look at these curves (their goal shares by window), which
