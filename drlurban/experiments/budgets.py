@@ -93,8 +93,8 @@ class Rise:
 
 def window_goal_shares(progress: pd.DataFrame) -> tuple:
     """The goal shares of a learning curve's evaluations in each of WINDOWS."""
-    steps_, goal = progress["step"], progress["reach_goal"]
-    return tuple(goal[(steps_ > lo) & (steps_ <= hi)].dropna().to_numpy() for lo, hi in WINDOWS)
+    decision, goal = progress["step"], progress["reach_goal"]
+    return tuple(goal[(decision > lo) & (decision <= hi)].dropna().to_numpy() for lo, hi in WINDOWS)
 
 
 def extract_evidence(root: Path = ROOT) -> pd.DataFrame:
@@ -116,6 +116,7 @@ def extract_evidence(root: Path = ROOT) -> pd.DataFrame:
 
 
 def read_evidence(path: Path | None = None) -> pd.DataFrame:
+    """EVIDENCE_FILE (or `path`) as `extract_evidence` wrote it."""
     return pd.read_csv(path or ROOT / EVIDENCE_FILE)
 
 
