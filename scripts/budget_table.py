@@ -31,12 +31,13 @@ START, END = "<!-- budgets: written by scripts/budget_table.py -->", "<!-- end o
 
 
 def checked_markdown(evidence) -> str:
-    for row in budgets.EVIDENCE:
-        verdict = budgets.rule_steps(budgets.late_rise(evidence, row))
+    rises = {row: budgets.late_rise(evidence, row) for row in budgets.EVIDENCE}
+    for row, rise in rises.items():
+        verdict = budgets.rule_steps(rise)
         if verdict != budgets.DENSE_STEPS[row]:
             raise SystemExit(f"row {row!r}: the rule gives {verdict:,} decisions on dense traffic, "
                              f"budgets.DENSE_STEPS says {budgets.DENSE_STEPS[row]:,}")
-    return budgets.markdown(evidence)
+    return budgets.markdown(rises)
 
 
 def main(argv: list[str] | None = None) -> None:

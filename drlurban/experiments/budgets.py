@@ -141,12 +141,11 @@ def rule_steps(rise: Rise) -> int:
     return LONGER_STEPS if rise.rising else BASE_STEPS
 
 
-def markdown(evidence: pd.DataFrame) -> str:
-    """The evidence and the verdicts, one row of the plan a line."""
+def markdown(rises: dict[str, Rise]) -> str:
+    """The evidence and the verdicts (`late_rise` of each row), one row of the plan a line."""
     lines = ["| row | runs read | goal share, 100k-150k -> 150k-200k decisions, each run | rise, points "
              "[95 % interval] | dense budget |", "|---|---|---|---|---|"]
-    for row in EVIDENCE:
-        rise = late_rise(evidence, row)
+    for row, rise in rises.items():
         shares = ", ".join(f"{b:.0%} -> {a:.0%}" for b, a in zip(rise.before, rise.after))
         names = ", ".join(f"`{Path(r).parent.name}/{Path(r).name}`" for r in rise.runs)
         lines.append(f"| {row} | {names} | {shares} | {100 * rise.rise:+.1f} [{100 * rise.low:+.1f}, {100 * rise.high:+.1f}] | "
